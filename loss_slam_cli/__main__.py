@@ -1,0 +1,3 @@
+from loss_slam_cli.cli import main
+
+main()

@@ -1,0 +1,158 @@
+"""Typed configuration, one section per stage; defaults are the paper's.
+
+A TOML file (`--config FILE`) may hold any of the sections below, e.g.
+
+    [segment]
+    saliency_threshold = 0.11
+
+Precedence: defaults < config file < command-line flags. `loss-slam dump-config` prints the defaults.
+Each stage adds its own fields to its section here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, TypeVar
+
+from loss_slam_cli.errors import ConfigError
+
+
+@dataclass
+class DatasetConfig:
+    format: str = "auto"  # auto | tum | rosbag1 | rosbag2 | mcap
+    rgb_topic: str = ""
+    depth_topic: str = ""
+    camera_info_topic: str = ""
+    odometry_topic: str = ""
+    groundtruth_topic: str = ""
+    sync_tolerance: float = 0.02  # s, RGB <-> depth <-> odometry association
+    intrinsics: list[float] = field(default_factory=list)  # fx, fy, cx, cy; empty = from the source
+
+
+@dataclass
+class ExtractConfig:
+    encoder: str = "dino_vits8"
+    weights: str = ""
+    preset: str = "paper"
+    load_size: int = 350
+    stride: int = 4
+    layer: int = 11
+    facet: str = "key"
+    saliency_heads: list[int] = field(default_factory=lambda: [0, 2, 4, 5])
+    every: int = 0  # keyframe subsampling; 0 = auto (5 Hz when the source is faster)
+    keyframe_rate: float = 5.0
+    device: str = "cpu"
+    batch_size: int = 1
+    dtype: str = "float32"
+
+
+@dataclass
+class SegmentConfig:
+    k_max: int = 14
+    elbow_ratio: float = 0.975
+    train_every: int = 10
+    niter: int = 300
+    nredo: int = 10
+    seed: int = 0
+    saliency_threshold: float = 0.11
+    erosion_kernel: int = 7
+    grabcut_iterations: int = 5
+    min_area: int = 1000
+    drop_border: bool = True
+
+
+@dataclass
+class SlamConfig:
+    backend: str = "em"  # ml | mm | em
+    odometry: str = "dataset"  # dataset | noisy-gt:M | PATH.tum
+    seed: int = 0
+    geometric_only: bool = False
+
+
+@dataclass
+class EvalConfig:
+    t_max_diff: float = 0.01
+    t_offset: float = 0.0
+
+
+@dataclass
+class Config:
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    extract: ExtractConfig = field(default_factory=ExtractConfig)
+    segment: SegmentConfig = field(default_factory=SegmentConfig)
+    slam: SlamConfig = field(default_factory=SlamConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+
+T = TypeVar("T")
+
+
+def _apply(section: T, values: dict[str, Any], where: str) -> T:
+    known = {f.name: f for f in fields(section)}  # type: ignore[arg-type]
+    updates = {}
+    for key, value in values.items():
+        if key not in known:
+            raise ConfigError(f"{where}: unknown option '{key}' (known: {', '.join(sorted(known))})")
+        current = getattr(section, key)
+        if isinstance(current, bool) and not isinstance(value, bool):
+            raise ConfigError(f"{where}: '{key}' must be true or false")
+        if isinstance(current, (int, float)) and not isinstance(current, bool):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{where}: '{key}' must be a number")
+            value = type(current)(value) if isinstance(current, float) or float(value).is_integer() else value
+        if isinstance(current, str) and not isinstance(value, str):
+            raise ConfigError(f"{where}: '{key}' must be a string")
+        if isinstance(current, list) and not isinstance(value, list):
+            raise ConfigError(f"{where}: '{key}' must be a list")
+        updates[key] = value
+    return dataclasses.replace(section, **updates)  # type: ignore[type-var]
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Defaults, updated from a TOML file if given."""
+    cfg = Config()
+    if path is None:
+        return cfg
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    sections = {f.name for f in fields(Config)}
+    for name, values in data.items():
+        if name not in sections or not isinstance(values, dict):
+            raise ConfigError(f"{path}: unknown section [{name}] (known: {', '.join(sorted(sections))})")
+        setattr(cfg, name, _apply(getattr(cfg, name), values, f"{path} [{name}]"))
+    return cfg
+
+
+def override(section: T, **flags: Any) -> T:
+    """Apply command-line flags that were given (not None) on top of a section."""
+    given = {k: v for k, v in flags.items() if v is not None}
+    return dataclasses.replace(section, **given) if given else section  # type: ignore[type-var]
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(v)
+
+
+def to_toml(cfg: Config) -> str:
+    out = []
+    for sec in fields(Config):
+        out.append(f"[{sec.name}]")
+        section = getattr(cfg, sec.name)
+        for f in fields(section):
+            out.append(f"{f.name} = {_toml_value(getattr(section, f.name))}")
+        out.append("")
+    return "\n".join(out)

@@ -1,0 +1,168 @@
+"""Object detections: the contract between `segment` (or the sim's oracle) and `slam`.
+
+File format (JSON Lines, UTF-8), schema `loss-slam/detections`, version 1:
+
+    line 1 (header): {"schema": "loss-slam/detections", "version": 1, "latent_dim": D,
+                      "source": "segment" | "oracle" | "closed-set", "encoder": "...", ...}
+    each next line, one frame: {"frame_index": i, "timestamp": t, "image_size": [W, H],
+                                 "dropped_no_depth": n, "objects": [ {...}, ... ]}
+
+An object: latent (D floats, L2-normalised), pixel [u, v] (mask centroid), bbox [x0, y0, x1, y1]
+(pixels, inclusive-exclusive), area (pixels), bearing (unit 3-vector, camera optical frame),
+range (m), point (bearing * range, camera frame, m), depth_spread (m, MAD of depth inside the mask),
+cluster (k-means cluster id, -1 where not from clustering), saliency (mean saliency of the cluster),
+and optionally gt_object_id (sim only: the ground-truth object it came from) and class_id
+(closed-set only).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from loss_slam_cli.atomic import write_text_atomic
+from loss_slam_cli.errors import InputError
+
+SCHEMA = "loss-slam/detections"
+VERSION = 1
+
+
+@dataclass
+class Detection:
+    latent: np.ndarray
+    pixel: tuple[float, float]
+    bbox: tuple[int, int, int, int]
+    area: int
+    bearing: np.ndarray
+    range: float
+    point: np.ndarray
+    depth_spread: float = 0.0
+    cluster: int = -1
+    saliency: float = 0.0
+    gt_object_id: int | None = None
+    class_id: int | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "latent": [round(float(x), 7) for x in self.latent],
+            "pixel": [round(float(self.pixel[0]), 3), round(float(self.pixel[1]), 3)],
+            "bbox": [int(x) for x in self.bbox],
+            "area": int(self.area),
+            "bearing": [round(float(x), 9) for x in self.bearing],
+            "range": round(float(self.range), 6),
+            "point": [round(float(x), 6) for x in self.point],
+            "depth_spread": round(float(self.depth_spread), 6),
+            "cluster": int(self.cluster),
+            "saliency": round(float(self.saliency), 6),
+        }
+        if self.gt_object_id is not None:
+            out["gt_object_id"] = int(self.gt_object_id)
+        if self.class_id is not None:
+            out["class_id"] = int(self.class_id)
+        return out
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> "Detection":
+        return cls(
+            latent=np.asarray(d["latent"], dtype=np.float64),
+            pixel=(float(d["pixel"][0]), float(d["pixel"][1])),
+            bbox=tuple(int(x) for x in d["bbox"]),  # type: ignore[arg-type]
+            area=int(d["area"]),
+            bearing=np.asarray(d["bearing"], dtype=np.float64),
+            range=float(d["range"]),
+            point=np.asarray(d["point"], dtype=np.float64),
+            depth_spread=float(d.get("depth_spread", 0.0)),
+            cluster=int(d.get("cluster", -1)),
+            saliency=float(d.get("saliency", 0.0)),
+            gt_object_id=d.get("gt_object_id"),
+            class_id=d.get("class_id"),
+        )
+
+
+@dataclass
+class FrameDetections:
+    frame_index: int
+    timestamp: float
+    objects: list[Detection] = field(default_factory=list)
+    image_size: tuple[int, int] = (0, 0)
+    dropped_no_depth: int = 0
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "frame_index": int(self.frame_index),
+            "timestamp": float(self.timestamp),
+            "image_size": [int(self.image_size[0]), int(self.image_size[1])],
+            "dropped_no_depth": int(self.dropped_no_depth),
+            "objects": [o.to_json() for o in self.objects],
+        }
+
+
+@dataclass
+class DetectionsFile:
+    header: dict[str, Any]
+    frames: list[FrameDetections]
+
+    @property
+    def latent_dim(self) -> int:
+        return int(self.header["latent_dim"])
+
+
+def format_detections(frames: Iterable[FrameDetections], latent_dim: int, source: str, **header: Any) -> str:
+    head = {"schema": SCHEMA, "version": VERSION, "latent_dim": int(latent_dim), "source": source, **header}
+    lines = [json.dumps(head, sort_keys=True)]
+    lines.extend(json.dumps(f.to_json(), separators=(",", ":")) for f in frames)
+    return "\n".join(lines) + "\n"
+
+
+def write_detections(
+    path: str | Path, frames: Iterable[FrameDetections], latent_dim: int, source: str, **header: Any
+) -> None:
+    """Write a detections file atomically."""
+    write_text_atomic(path, format_detections(frames, latent_dim, source, **header))
+
+
+def read_detections(path: str | Path) -> DetectionsFile:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(path, "no such detections file") from None
+    except UnicodeDecodeError:
+        raise InputError(path, "not a UTF-8 text file") from None
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines:
+        raise InputError(path, "empty detections file")
+    try:
+        header = json.loads(lines[0])
+    except json.JSONDecodeError as exc:
+        raise InputError(path, f"line 1: not JSON ({exc.msg})") from None
+    if not isinstance(header, dict) or header.get("schema") != SCHEMA:
+        raise InputError(path, f"line 1: not a {SCHEMA} header")
+    if header.get("version") != VERSION:
+        raise InputError(path, f"unsupported detections version {header.get('version')} (this build reads {VERSION})")
+    dim = int(header.get("latent_dim", 0))
+    frames = []
+    for lineno, line in enumerate(lines[1:], start=2):
+        try:
+            d = json.loads(line)
+            objs = [Detection.from_json(o) for o in d["objects"]]
+            fd = FrameDetections(
+                frame_index=int(d["frame_index"]),
+                timestamp=float(d["timestamp"]),
+                objects=objs,
+                image_size=tuple(d.get("image_size", (0, 0))),  # type: ignore[arg-type]
+                dropped_no_depth=int(d.get("dropped_no_depth", 0)),
+            )
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, IndexError) as exc:
+            raise InputError(path, f"line {lineno}: malformed frame record ({type(exc).__name__}: {exc})") from None
+        for o in objs:
+            if len(o.latent) != dim:
+                raise InputError(path, f"line {lineno}: latent of length {len(o.latent)}, header says {dim}")
+            if not (np.all(np.isfinite(o.point)) and np.isfinite(o.range)):
+                raise InputError(path, f"line {lineno}: NaN or infinite 3-D point")
+        frames.append(fd)
+    return DetectionsFile(header, frames)

@@ -1,0 +1,1 @@
+"""DINO ViT encoder, weight resolution, descriptor extraction and the feature store."""

@@ -1,0 +1,121 @@
+"""The feature store: per-frame descriptors and saliency written by `extract`, read by `segment`.
+
+Layout under a run folder:
+
+    RUN/features/manifest.json        encoder, weights sha256, every parameter, package version
+    RUN/features/frame_000123.npz     one frame: see FrameFeatures
+
+Each frame file holds `descriptors` (gh x gw x D, float16), `saliency` (gh x gw, float32, 0..1),
+`timestamp` (float64), `frame_index` (int), `load_shape` (H, W of the resized image the grid covers),
+`patch_size` and `stride` (pixels at load size). Descriptor (i, j) covers the pixels
+[i*stride, i*stride + patch) x [j*stride, j*stride + patch) of the load-size image.
+Files are written atomically; a file that fails to load is treated as missing (and redone).
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from loss_slam_cli.atomic import save_npz_atomic, write_text_atomic
+from loss_slam_cli.errors import InputError
+
+MANIFEST = "manifest.json"
+
+
+@dataclass
+class FrameFeatures:
+    frame_index: int
+    timestamp: float
+    descriptors: np.ndarray
+    saliency: np.ndarray
+    load_shape: tuple[int, int]
+    patch_size: int
+    stride: int
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        return int(self.descriptors.shape[0]), int(self.descriptors.shape[1])
+
+
+class FeatureStore:
+    def __init__(self, run_dir: str | Path):
+        self.run_dir = Path(run_dir)
+        self.root = self.run_dir / "features"
+
+    def frame_path(self, frame_index: int) -> Path:
+        return self.root / f"frame_{frame_index:06d}.npz"
+
+    def exists(self) -> bool:
+        return (self.root / MANIFEST).is_file()
+
+    def read_manifest(self) -> dict[str, Any]:
+        path = self.root / MANIFEST
+        try:
+            return json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(self.run_dir, "no feature store here (run `loss-slam extract` first)") from None
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise InputError(path, "corrupt feature-store manifest") from None
+
+    def write_manifest(self, manifest: dict[str, Any]) -> None:
+        write_text_atomic(self.root / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+
+    def indices(self) -> list[int]:
+        """Frame indices with a file present (not checked for corruption)."""
+        if not self.root.is_dir():
+            return []
+        out = []
+        for p in self.root.glob("frame_*.npz"):
+            try:
+                out.append(int(p.stem.split("_")[1]))
+            except ValueError:
+                continue
+        return sorted(out)
+
+    def write(self, f: FrameFeatures) -> None:
+        save_npz_atomic(
+            self.frame_path(f.frame_index),
+            descriptors=np.asarray(f.descriptors, dtype=np.float16),
+            saliency=np.asarray(f.saliency, dtype=np.float32),
+            timestamp=np.float64(f.timestamp),
+            frame_index=np.int64(f.frame_index),
+            load_shape=np.asarray(f.load_shape, dtype=np.int64),
+            patch_size=np.int64(f.patch_size),
+            stride=np.int64(f.stride),
+        )
+
+    def is_valid(self, frame_index: int) -> bool:
+        try:
+            self.read(frame_index)
+            return True
+        except InputError:
+            return False
+
+    def read(self, frame_index: int) -> FrameFeatures:
+        path = self.frame_path(frame_index)
+        try:
+            with np.load(path) as z:
+                desc = z["descriptors"]
+                sal = z["saliency"]
+                ff = FrameFeatures(
+                    frame_index=int(z["frame_index"]),
+                    timestamp=float(z["timestamp"]),
+                    descriptors=desc,
+                    saliency=sal,
+                    load_shape=(int(z["load_shape"][0]), int(z["load_shape"][1])),
+                    patch_size=int(z["patch_size"]),
+                    stride=int(z["stride"]),
+                )
+        except FileNotFoundError:
+            raise InputError(path, "missing feature file") from None
+        except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise InputError(path, f"corrupt feature file ({type(exc).__name__})") from None
+        if desc.ndim != 3 or sal.shape != desc.shape[:2]:
+            raise InputError(path, f"corrupt feature file (descriptors {desc.shape}, saliency {sal.shape})")
+        return ff
