@@ -1,6 +1,6 @@
 """Timestamped trajectories and the TUM trajectory file format.
 
-A TUM line is `t tx ty tz qx qy qz qw`: single spaces, 8 columns, quaternion last with w last,
+A TUM line is `t tx ty tz qx qy qz qw`: single spaces (timestamps with 6 decimals, like the TUM benchmark, values with 9), 8 columns, quaternion last with w last,
 comments are lines starting with `#` at column 0. This is what evo reads and writes.
 """
 
@@ -106,7 +106,7 @@ def format_tum(trajectory: Trajectory, header: str | None = None) -> str:
     q = trajectory.quaternions / np.linalg.norm(trajectory.quaternions, axis=1, keepdims=True)
     for t, p, qq in zip(trajectory.timestamps, trajectory.positions, q):
         lines.append(
-            f"{t:.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {qq[0]:.9f} {qq[1]:.9f} {qq[2]:.9f} {qq[3]:.9f}"
+            f"{t:.6f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {qq[0]:.9f} {qq[1]:.9f} {qq[2]:.9f} {qq[3]:.9f}"
         )
     return "\n".join(lines) + "\n"
 
