@@ -18,7 +18,7 @@ def test_tum_roundtrip_keeps_values(tmp_path):
     path = tmp_path / "t.tum"
     write_tum(path, traj, header="made by a test")
     back = read_tum(path)
-    np.testing.assert_allclose(back.timestamps, traj.timestamps, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(back.timestamps, traj.timestamps, atol=5e-7, rtol=0)  # 6 decimals, double ULP at 1e9 s
     np.testing.assert_allclose(back.positions, traj.positions, atol=1e-9)
     np.testing.assert_allclose(back.quaternions, traj.quaternions, atol=1e-8)
     text = path.read_text()
