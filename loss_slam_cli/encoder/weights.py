@@ -1,0 +1,206 @@
+"""Finding, reading and checking ViT weights.
+
+Resolution order for an official DINO model: an explicit file (`--weights FILE`); the torch hub cache
+(`$TORCH_HOME/hub/checkpoints/<official file name>`); a download from the official URL, only when the caller
+allows it (`--download`, or a DINO encoder named explicitly). Nothing else: no silent random weights.
+
+Accepted files: a bare backbone state dict (the official `*_pretrain.pth`), DINO's full training checkpoints
+(`teacher` / `student` entries whose keys start with `backbone.` / `module.`), or a dict with `state_dict` or
+`model` plus an optional `arch` entry (a `ViTArch` as a dict, for models whose head count cannot be read from
+shapes). A file that does not fit the model is a one-line error naming the keys or shapes that are off.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import pickle
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import torch
+
+from loss_slam_cli.encoder.vit import ViTArch, VisionTransformer
+from loss_slam_cli.errors import InputError, UsageError
+
+DINO_URL_ROOT = "https://dl.fbaipublicfiles.com/dino/"
+
+
+@dataclass(frozen=True)
+class OfficialModel:
+    """An official DINO release: its architecture and where its backbone weights are published."""
+
+    arch: ViTArch
+    file_name: str
+
+    @property
+    def url(self) -> str:
+        return f"{DINO_URL_ROOT}{self.file_name.removesuffix('.pth')}/{self.file_name}"
+
+
+OFFICIAL_MODELS: dict[str, OfficialModel] = {
+    "dino_vits8": OfficialModel(ViTArch(patch_size=8, embed_dim=384, num_heads=6), "dino_deitsmall8_pretrain.pth"),
+    "dino_vits16": OfficialModel(ViTArch(patch_size=16, embed_dim=384, num_heads=6), "dino_deitsmall16_pretrain.pth"),
+    "dino_vitb8": OfficialModel(ViTArch(patch_size=8, embed_dim=768, num_heads=12), "dino_vitbase8_pretrain.pth"),
+    "dino_vitb16": OfficialModel(ViTArch(patch_size=16, embed_dim=768, num_heads=12), "dino_vitbase16_pretrain.pth"),
+}
+
+
+class MissingWeightsError(UsageError):
+    """No weights for an encoder that needs them (the caller may fall back to another encoder)."""
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A backbone state dict with the official key names, where it came from and the file's sha256."""
+
+    state_dict: dict[str, torch.Tensor]
+    path: Path
+    sha256: str
+    source: str  # "file" | "hub-cache" | "download"
+    arch: ViTArch | None = None  # from an `arch` entry in the file, if it has one
+
+
+def hub_checkpoint_dir() -> Path:
+    """`$TORCH_HOME/hub/checkpoints` (torch's default: ~/.cache/torch/hub/checkpoints)."""
+    return Path(torch.hub.get_dir()) / "checkpoints"
+
+
+def sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def read_checkpoint(path: str | Path, source: str = "file") -> Checkpoint:
+    """Load a weights file and unwrap it to a backbone state dict with the official key names."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "no such weights file")
+    try:
+        # weights_only: never run pickled code. DINO's full checkpoints also pickle their argparse options.
+        with torch.serialization.safe_globals([argparse.Namespace]):
+            raw = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError) as exc:
+        first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(path, f"not a PyTorch weights file ({first_line[:120]})") from None
+    state, arch = _unwrap(raw, path)
+    return Checkpoint(state, path, sha256_file(path), source, arch)
+
+
+def _unwrap(raw: Any, path: Path) -> tuple[dict[str, torch.Tensor], ViTArch | None]:
+    if not isinstance(raw, Mapping):
+        raise InputError(path, f"not a state dict (a {type(raw).__name__})")
+    arch = None
+    if isinstance(raw.get("arch"), Mapping):
+        try:
+            arch = ViTArch.from_dict(dict(raw["arch"]))
+        except (TypeError, ValueError) as exc:
+            raise InputError(path, f"bad 'arch' entry ({exc})") from None
+    for key in ("teacher", "student", "state_dict", "model"):  # DINO evaluates the teacher: prefer it
+        if isinstance(raw.get(key), Mapping):
+            raw = raw[key]
+            break
+    state = {k: v for k, v in raw.items() if isinstance(v, torch.Tensor)}
+    if not state:
+        raise InputError(path, "holds no tensors (keys: " + ", ".join(list(map(str, raw))[:6]) + ")")
+    state = {k.removeprefix("module."): v for k, v in state.items()}
+    if any(k.startswith("backbone.") for k in state):  # a full checkpoint: keep the backbone, drop the DINO head
+        state = {k.removeprefix("backbone."): v for k, v in state.items() if k.startswith("backbone.")}
+    return state, arch
+
+
+def arch_from_state_dict(state: Mapping[str, torch.Tensor], num_heads: int | None = None) -> ViTArch:
+    """Read a ViT's shapes from its state dict; the head count is not in the shapes (default: 64-D heads)."""
+    try:
+        proj = state["patch_embed.proj.weight"]
+        pos = state["pos_embed"]
+        fc1 = state["blocks.0.mlp.fc1.weight"]
+    except KeyError as exc:
+        raise ValueError(f"missing key {exc.args[0]}") from None
+    embed_dim, patch = int(proj.shape[0]), int(proj.shape[-1])
+    depth = 1 + max(int(k.split(".")[1]) for k in state if k.startswith("blocks."))
+    side = int(round((pos.shape[1] - 1) ** 0.5))
+    heads = num_heads or max(1, embed_dim // 64)
+    return ViTArch(
+        patch_size=patch,
+        embed_dim=embed_dim,
+        depth=depth,
+        num_heads=heads,
+        mlp_ratio=fc1.shape[0] / embed_dim,
+        img_size=side * patch,
+        qkv_bias="blocks.0.attn.qkv.bias" in state,
+    )
+
+
+def load_into(model: VisionTransformer, checkpoint: Checkpoint, what: str) -> None:
+    """Copy the weights into `model`, or raise one line naming the missing / unexpected keys and wrong shapes.
+
+    A square position embedding of another length is accepted (it is interpolated per image anyway)."""
+    state = dict(checkpoint.state_dict)
+    expected = model.state_dict()
+    pos = state.get("pos_embed")
+    if pos is not None and pos.ndim == 3 and pos.shape[2] == model.embed_dim and _is_square(pos.shape[1] - 1):
+        model.pos_embed = torch.nn.Parameter(torch.zeros_like(pos, dtype=model.pos_embed.dtype))
+        expected = model.state_dict()
+    missing = [k for k in expected if k not in state]
+    unexpected = [k for k in state if k not in expected]
+    wrong = [
+        f"{k} is {tuple(state[k].shape)}, expected {tuple(v.shape)}"
+        for k, v in expected.items()
+        if k in state and tuple(state[k].shape) != tuple(v.shape)
+    ]
+    problems = []
+    if missing:
+        problems.append("missing " + _few(missing))
+    if unexpected:
+        problems.append("unexpected " + _few(unexpected))
+    if wrong:
+        problems.append("wrong shape: " + _few(wrong))
+    if problems:
+        raise InputError(checkpoint.path, f"does not fit {what}: " + "; ".join(problems))
+    model.load_state_dict({k: v.float() for k, v in state.items()})
+
+
+def _is_square(n: int) -> bool:
+    return n > 0 and int(round(n**0.5)) ** 2 == n
+
+
+def _few(items: list[str], shown: int = 3) -> str:
+    more = f" (+{len(items) - shown} more)" if len(items) > shown else ""
+    return ", ".join(items[:shown]) + more
+
+
+Downloader = Callable[..., Any]
+
+
+def resolve_official(
+    name: str,
+    weights: str | Path | None,
+    download: bool,
+    downloader: Downloader | None = None,
+) -> Checkpoint:
+    """Weights for the official model `name`: explicit file, then hub cache, then (if allowed) the official URL."""
+    if weights:
+        return read_checkpoint(weights, "file")
+    official = OFFICIAL_MODELS[name]
+    cached = hub_checkpoint_dir() / official.file_name
+    if cached.is_file():
+        return read_checkpoint(cached, "hub-cache")
+    if not download:
+        raise MissingWeightsError(
+            f"no weights for {name}: pass --weights FILE, put {official.file_name} in {hub_checkpoint_dir()}, "
+            f"or add --download to fetch {official.url}"
+        )
+    fetch = downloader or torch.hub.load_state_dict_from_url
+    try:
+        fetch(official.url, model_dir=str(hub_checkpoint_dir()), map_location="cpu", file_name=official.file_name)
+    except (OSError, RuntimeError, ValueError) as exc:  # URLError is an OSError
+        raise MissingWeightsError(f"could not download {official.url} ({exc}); pass --weights FILE instead") from None
+    if not cached.is_file():
+        raise MissingWeightsError(f"downloading {official.url} did not produce {cached}")
+    return read_checkpoint(cached, "download")
