@@ -74,8 +74,21 @@ class SlamConfig:
 
 @dataclass
 class EvalConfig:
-    t_max_diff: float = 0.01
-    t_offset: float = 0.0
+    """`eval` (defaults = evo's; names in docs/eval.md)."""
+
+    t_max_diff: float = 0.01  # s, nearest-timestamp association
+    t_offset: float = 0.0  # s, added to the estimate's stamps
+    pose_relation: str = "trans"  # trans | rot | rot-rad | rot-part | full | point-distance | point-distance-ratio
+    align: bool = False  # SE(3) Umeyama (+ correct_scale: Sim(3))
+    correct_scale: bool = False  # alone: scale only
+    align_origin: bool = False
+    n_to_align: int = -1  # first N matched poses for the Umeyama fit; -1 = all
+    rpe: bool = False
+    delta: float = 1.0
+    delta_unit: str = "f"  # f (frames) | m (metres) | d (degrees) | r (radians)
+    delta_tol: float = 0.1  # relative tolerance of all-pairs in m / d / r
+    all_pairs: bool = False
+    pairs_from_reference: bool = False
 
 
 @dataclass
