@@ -1,0 +1,95 @@
+"""Evaluation figures: the aligned trajectory coloured by its APE over the ground truth (top view), and
+the error over time. Built on a bare matplotlib Figure rendered by Agg (no pyplot, no display)."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+
+from loss_slam_cli.atomic import write_bytes_atomic
+from loss_slam_cli.evaluate.evaluation import EvaluationResult, MetricResult
+from loss_slam_cli.trajectory import Trajectory
+
+_AXIS_NAMES = "xyz"
+
+
+def top_view_axes(reference: Trajectory) -> tuple[int, int]:
+    """The two position axes to draw: the reference's vertical axis (least extent) is dropped."""
+    extent = np.ptp(reference.positions, axis=0) if len(reference) else np.ones(3)
+    dropped = int(np.argmin(extent))
+    kept = [a for a in range(3) if a != dropped]
+    return kept[0], kept[1]
+
+
+def _metric_label(metric: MetricResult) -> str:
+    unit = f" [{metric.unit}]" if metric.unit else ""
+    return f"{metric.metric} {metric.pose_relation.value.replace('_', ' ')}{unit}"
+
+
+def _draw_top_view(ax, reference: Trajectory, result: EvaluationResult, axes: tuple[int, int], fig: Figure) -> None:
+    a, b = axes
+    ax.plot(reference.positions[:, a], reference.positions[:, b], "--", color="0.45", lw=1.0, label="ground truth")
+    xy = result.aligned_estimate.positions[:, [a, b]]
+    if result.ape is not None and len(xy) > 1:
+        segments = np.stack([xy[:-1], xy[1:]], axis=1)
+        colours = LineCollection(segments, cmap="jet", linewidths=2.0)
+        colours.set_array((result.ape.errors[:-1] + result.ape.errors[1:]) / 2)
+        colours.set_clim(result.ape.statistics.min, result.ape.statistics.max)
+        ax.add_collection(colours)
+        fig.colorbar(colours, ax=ax, label=_metric_label(result.ape))
+    else:
+        ax.plot(xy[:, 0], xy[:, 1], color="tab:blue", lw=1.5, label="estimate")
+    ax.plot(*xy[0], "o", color="k", ms=4, label="start")
+    ax.set_xlabel(f"{_AXIS_NAMES[a]} [m]")
+    ax.set_ylabel(f"{_AXIS_NAMES[b]} [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.legend(loc="best", fontsize=7)
+
+
+def _draw_over_time(ax, metric: MetricResult, t0: float) -> None:
+    ax.plot(metric.timestamps - t0, metric.errors, color="tab:gray", lw=1.0)
+    stats = metric.statistics
+    for name, value, style in (("rmse", stats.rmse, "-"), ("median", stats.median, ":"), ("mean", stats.mean, "--")):
+        ax.axhline(value, color="tab:red" if name == "rmse" else "tab:blue", ls=style, lw=1.0, label=f"{name} {value:.4g}")
+    ax.set_xlabel("t - t0 [s]")
+    ax.set_ylabel(_metric_label(metric))
+    ax.set_ylim(bottom=0)
+    ax.legend(loc="upper right", fontsize=7)
+
+
+def evaluation_figure(reference: Trajectory, results: list[tuple[str, EvaluationResult]]) -> Figure:
+    """One row per (name, result): top view coloured by APE beside the reference, then APE / RPE over time."""
+    if not results:
+        raise ValueError("nothing to plot")
+    axes = top_view_axes(reference)
+    columns = 1 + int(any(r.ape is not None for _, r in results)) + int(any(r.rpe is not None for _, r in results))
+    fig = Figure(figsize=(5.2 * columns, 4.4 * len(results)), layout="constrained")
+    grid = fig.subplots(len(results), columns, squeeze=False)
+    for row, (name, result) in enumerate(results):
+        _draw_top_view(grid[row, 0], reference, result, axes, fig)
+        grid[row, 0].set_title(f"{name}\n{len(result.association)} matched poses, alignment: {result.alignment.method}", fontsize=9)
+        t0 = result.association.estimate.timestamps[0]
+        metrics = [m for m in (result.ape, result.rpe) if m is not None]
+        for col, metric in enumerate(metrics, start=1):
+            _draw_over_time(grid[row, col], metric, t0)
+        for col in range(1 + len(metrics), columns):
+            grid[row, col].set_axis_off()
+    return fig
+
+
+def figure_png(fig: Figure, dpi: int = 110) -> bytes:
+    FigureCanvasAgg(fig)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    return buffer.getvalue()
+
+
+def write_plot(path: str | Path, reference: Trajectory, results: list[tuple[str, EvaluationResult]]) -> None:
+    """Render `evaluation_figure` to a PNG file, atomically."""
+    write_bytes_atomic(path, figure_png(evaluation_figure(reference, results)))
