@@ -51,17 +51,26 @@ class ExtractConfig:
 
 @dataclass
 class SegmentConfig:
+    preset: str = "paper"  # paper | fast (fast changes only the parameters left at their paper value)
     k_max: int = 14
     elbow_ratio: float = 0.975
+    elbow_pick: str = "stop"  # stop: the first k whose SSD ratio exceeds elbow_ratio (authors) | previous: k - 1
     train_every: int = 10
     niter: int = 300
     nredo: int = 10
     seed: int = 0
+    threads: int = 1  # FAISS OpenMP threads (fixed, so results do not depend on the machine)
     saliency_threshold: float = 0.11
     erosion_kernel: int = 7
     grabcut_iterations: int = 5
-    min_area: int = 1000
+    grabcut_roi_margin: int = 0  # 0 = GrabCut on the whole image (paper); N = on the mask's bbox grown by N px
+    min_area: int = 1000  # pixels at load size
     drop_border: bool = True
+    save_masks: bool = False  # RUN/masks/frame_XXXXXX.png: uint16 instance ids (0 = none) at image size
+    external_detections: str = ""  # closed-set baseline: an external detector's JSON/JSONL file (docs/segment.md)
+    num_classes: int = 0  # closed-set: one-hot size; 0 = from the file (num_classes, else max class_id + 1)
+    min_score: float = 0.0  # closed-set: ignore detections scored below this
+    max_time_diff: float = 0.02  # closed-set: s, matching the file's timestamps to frames
 
 
 @dataclass

@@ -11,8 +11,8 @@ An object: latent (D floats, L2-normalised), pixel [u, v] (mask centroid), bbox 
 (pixels, inclusive-exclusive), area (pixels), bearing (unit 3-vector, camera optical frame),
 range (m), point (bearing * range, camera frame, m), depth_spread (m, MAD of depth inside the mask),
 cluster (k-means cluster id, -1 where not from clustering), saliency (mean saliency of the cluster),
-and optionally gt_object_id (sim only: the ground-truth object it came from) and class_id
-(closed-set only).
+and optionally gt_object_id (sim only: the ground-truth object it came from), class_id and score
+(closed-set only: the external detector's class and confidence).
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ class Detection:
     saliency: float = 0.0
     gt_object_id: int | None = None
     class_id: int | None = None
+    score: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -63,6 +64,8 @@ class Detection:
             out["gt_object_id"] = int(self.gt_object_id)
         if self.class_id is not None:
             out["class_id"] = int(self.class_id)
+        if self.score is not None:
+            out["score"] = round(float(self.score), 6)
         return out
 
     @classmethod
@@ -80,6 +83,7 @@ class Detection:
             saliency=float(d.get("saliency", 0.0)),
             gt_object_id=d.get("gt_object_id"),
             class_id=d.get("class_id"),
+            score=None if d.get("score") is None else float(d["score"]),
         )
 
 

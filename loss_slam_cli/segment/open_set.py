@@ -1,0 +1,124 @@
+"""One frame of the paper's Algorithm 1: dense features -> open-set object detections.
+
+cluster (faiss k-means, elbow) -> saliency vote -> per salient cluster: mask at load size, erosion +
+GrabCut, connected components, filters -> per instance: latent = its cluster's centroid, 3-D point from
+depth. Pure: no files, no global state beyond the seeded RNGs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from loss_slam_cli.config import SegmentConfig
+from loss_slam_cli.detections import Detection
+from loss_slam_cli.encoder.store import FrameFeatures
+from loss_slam_cli.errors import InputError
+from loss_slam_cli.segment.cluster import Clustering, cluster_descriptors
+from loss_slam_cli.segment.instances import ComponentCounts, Instance, grabcut_refine, split_components
+from loss_slam_cli.segment.lift import lift_mask
+from loss_slam_cli.segment.resample import grid_to_image, resize_rgb
+from loss_slam_cli.segment.saliency_vote import cluster_saliency, salient_clusters
+
+
+@dataclass
+class OpenSetDebug:
+    """What happened in one frame, for overlays and the per-frame cache."""
+
+    clustering: Clustering
+    image: np.ndarray  # RGB at load size
+    label_image: np.ndarray  # cluster id per load-size pixel
+    mean_saliency: np.ndarray
+    salient: list[int]
+    instances: list[Instance] = field(default_factory=list)  # kept components, in detection order
+    lifted: list[bool] = field(default_factory=list)  # per instance: had valid depth (is a detection)
+    counts: ComponentCounts = field(default_factory=ComponentCounts)
+    dropped_no_depth: int = 0
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "k": self.clustering.k,
+            "ssd": [round(s, 6) for s in self.clustering.ssd],
+            "cluster_saliency": [None if not np.isfinite(m) else round(float(m), 6) for m in self.mean_saliency],
+            "salient": self.salient,
+            "components_kept": self.counts.kept,
+            "dropped_small": self.counts.dropped_small,
+            "dropped_border": self.counts.dropped_border,
+            "dropped_no_depth": self.dropped_no_depth,
+        }
+
+
+def check_features(features: FrameFeatures) -> None:
+    gh, gw = features.grid_shape
+    h, w = features.load_shape
+    if gh < 1 or gw < 1 or features.stride < 1 or features.patch_size < 1:
+        raise InputError(None, f"frame {features.frame_index}: empty descriptor grid {features.grid_shape}")
+    if (gh - 1) * features.stride + features.patch_size > h + features.stride or (
+        gw - 1
+    ) * features.stride + features.patch_size > w + features.stride:
+        raise InputError(
+            None,
+            f"frame {features.frame_index}: a {gh}x{gw} grid (patch {features.patch_size}, stride "
+            f"{features.stride}) does not fit the load size {h}x{w}",
+        )
+
+
+def segment_frame(
+    rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, features: FrameFeatures, cfg: SegmentConfig
+) -> tuple[list[Detection], OpenSetDebug]:
+    """Open-set detections of one RGB-D frame from its dense features (paper's Algorithm 1).
+
+    rgb: HxWx3 uint8 at source resolution (K's resolution); depth: float metres, NaN invalid, any
+    resolution with the same field of view; features: the frame's descriptor grid and saliency.
+    Detections are ordered by cluster id, then by component label (raster order)."""
+    check_features(features)
+    gh, gw = features.grid_shape
+    clustering = cluster_descriptors(
+        features.descriptors.reshape(gh * gw, -1),
+        k_max=cfg.k_max,
+        elbow_ratio=cfg.elbow_ratio,
+        elbow_pick=cfg.elbow_pick,
+        train_every=cfg.train_every,
+        niter=cfg.niter,
+        nredo=cfg.nredo,
+        seed=cfg.seed,
+        threads=cfg.threads,
+    )
+    grid_labels = clustering.labels.reshape(gh, gw)
+    mean_saliency = cluster_saliency(grid_labels, features.saliency, clustering.k)
+    salient = salient_clusters(mean_saliency, cfg.saliency_threshold)
+    label_image = grid_to_image(grid_labels, features.load_shape, features.patch_size, features.stride)
+    image = resize_rgb(rgb, features.load_shape)
+    debug = OpenSetDebug(clustering, image, label_image, mean_saliency, salient)
+
+    detections: list[Detection] = []
+    for c in salient:
+        refined = grabcut_refine(
+            image, label_image == c, cfg.erosion_kernel, cfg.grabcut_iterations, cfg.seed, cfg.grabcut_roi_margin
+        )
+        instances, counts = split_components(refined, c, cfg.min_area, cfg.drop_border)
+        debug.counts.add(counts)
+        for inst in instances:
+            lifted = lift_mask(inst.mask, depth, K, rgb.shape[:2], cfg.erosion_kernel)
+            debug.instances.append(inst)
+            debug.lifted.append(lifted is not None)
+            if lifted is None:
+                debug.dropped_no_depth += 1
+                continue
+            detections.append(
+                Detection(
+                    latent=clustering.centroids[c].astype(np.float64),
+                    pixel=lifted.pixel,
+                    bbox=lifted.bbox,
+                    area=lifted.area,
+                    bearing=lifted.bearing,
+                    range=lifted.range,
+                    point=lifted.point,
+                    depth_spread=lifted.depth_spread,
+                    cluster=c,
+                    saliency=float(mean_saliency[c]),
+                )
+            )
+    return detections, debug

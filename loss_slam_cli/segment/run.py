@@ -1,0 +1,358 @@
+"""The `segment` stage over a run folder: resumable per-frame work, then one detections file.
+
+Open-set (default): for every frame of the feature store (RUN/features, written by `extract`), the
+frame's RGB-D data comes from the dataset (the DATASET argument, else the path the feature manifest
+records) and `segment_frame` turns it into detections. Closed-set (`external_detections` set): an
+external detector's file replaces the features (segment/closed_set.py).
+
+Each frame's result is cached atomically as RUN/segments/<mode>/frame_XXXXXX.json together with a key:
+the SHA-256 of everything that determines it (the parameters that matter, the feature file's bytes or
+the external file's, the dataset). A rerun reuses a frame whose key matches and redoes the others, so an
+interrupted run resumes where it stopped and a change of parameters redoes exactly what it affects.
+The detections file is written (atomically) only once every frame is done:
+RUN/detections.jsonl (open-set) or RUN/detections_closed_set.jsonl (closed-set).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from loss_slam_cli import __version__
+from loss_slam_cli.atomic import write_text_atomic
+from loss_slam_cli.config import DatasetConfig, SegmentConfig
+from loss_slam_cli.detections import Detection, FrameDetections, write_detections
+from loss_slam_cli.encoder.store import FeatureStore
+from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.frame import Frame
+from loss_slam_cli.segment.presets import apply_preset
+from loss_slam_cli.segment.resample import resize_nearest
+
+CACHE_VERSION = 1
+OPEN_SET_OUTPUT = "detections.jsonl"
+CLOSED_SET_OUTPUT = "detections_closed_set.jsonl"
+# Parameters that change an open-set frame's result (the others only choose outputs or the mode).
+_OPEN_SET_KEYS = (
+    "k_max", "elbow_ratio", "elbow_pick", "train_every", "niter", "nredo", "seed", "threads",
+    "saliency_threshold", "erosion_kernel", "grabcut_iterations", "grabcut_roi_margin", "min_area", "drop_border",
+)
+_CLOSED_SET_KEYS = ("erosion_kernel", "min_score", "max_time_diff")
+# The features' and the dataset's stamps of one frame come from the same source: they agree to rounding.
+_STAMP_TOLERANCE = 1e-3
+
+
+class FrameSource(Protocol):
+    """What `segment` needs of a dataset: datasets.Sequence satisfies it."""
+
+    def __len__(self) -> int: ...
+
+    def __getitem__(self, index: int) -> Frame: ...
+
+    @property
+    def timestamps(self) -> np.ndarray: ...
+
+
+@dataclass
+class SegmentReport:
+    path: Path
+    mode: str  # open-set | closed-set
+    frames: int = 0
+    computed: int = 0
+    reused: int = 0
+    objects: int = 0
+    dropped_no_depth: int = 0
+    dropped_small: int = 0
+    dropped_border: int = 0
+    seconds: list[float] = field(default_factory=list)  # wall time of each computed frame
+
+    @property
+    def median_seconds(self) -> float:
+        return float(np.median(self.seconds)) if self.seconds else 0.0
+
+
+def run_segment(
+    run_dir: str | Path,
+    dataset_path: str | Path | None = None,
+    dataset_cfg: DatasetConfig | None = None,
+    segment_cfg: SegmentConfig | None = None,
+    overlays_dir: str | Path | None = None,
+    progress: bool = True,
+    out: str | Path | None = None,
+) -> Path:
+    """Segment every frame of RUN (resumable) and return the detections file written."""
+    return segment_run(run_dir, dataset_path, dataset_cfg, segment_cfg, overlays_dir, progress, out).path
+
+
+def segment_run(
+    run_dir: str | Path,
+    dataset_path: str | Path | None = None,
+    dataset_cfg: DatasetConfig | None = None,
+    segment_cfg: SegmentConfig | None = None,
+    overlays_dir: str | Path | None = None,
+    progress: bool = True,
+    out: str | Path | None = None,
+    sequence: FrameSource | None = None,
+) -> SegmentReport:
+    """`run_segment` with its statistics. `sequence` replaces opening the dataset (tests, callers that hold it)."""
+    run_dir = Path(run_dir)
+    cfg = apply_preset(segment_cfg or SegmentConfig())
+    dataset_cfg = dataset_cfg or DatasetConfig()
+    store = FeatureStore(run_dir)
+    closed = bool(cfg.external_detections)
+    manifest = store.read_manifest() if (not closed or store.exists()) else None
+    path, dataset_cfg = _resolve_dataset(run_dir, manifest, dataset_path, dataset_cfg)
+    if sequence is None:
+        from loss_slam_cli.datasets import open_sequence
+
+        sequence = open_sequence(path, dataset_cfg)
+    dataset_id = {"path": str(Path(path).resolve()), "format": dataset_cfg.format}
+    overlays = None if overlays_dir is None else Path(overlays_dir)
+    if closed:
+        return _closed_set(run_dir, manifest, sequence, dataset_id, cfg, overlays, progress, out)
+    return _open_set(run_dir, store, manifest, sequence, dataset_id, cfg, overlays, progress, out)
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def _resolve_dataset(
+    run_dir: Path, manifest: dict[str, Any] | None, dataset_path, dataset_cfg: DatasetConfig
+) -> tuple[Path, DatasetConfig]:
+    if dataset_path is not None:
+        return Path(dataset_path), dataset_cfg
+    recorded = (manifest or {}).get("dataset") or {}
+    if not recorded.get("path"):
+        raise UsageError(f"{run_dir}: give the DATASET: the feature-store manifest records none")
+    if dataset_cfg.format == "auto" and recorded.get("format"):
+        dataset_cfg = dataclasses.replace(dataset_cfg, format=str(recorded["format"]))
+    return Path(recorded["path"]), dataset_cfg
+
+
+def _digest(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+class _FrameCache:
+    """RUN/segments/<mode>/frame_XXXXXX.json: one frame's detections and summary, under its key."""
+
+    def __init__(self, root: Path):
+        self.root = root
+
+    def path(self, index: int) -> Path:
+        return self.root / f"frame_{index:06d}.json"
+
+    def load(self, index: int, key: str) -> tuple[FrameDetections, dict[str, Any]] | None:
+        try:
+            d = json.loads(self.path(index).read_text(encoding="utf-8"))
+            if d.get("cache_version") != CACHE_VERSION or d.get("key") != key:
+                return None
+            f = d["frame"]
+            fd = FrameDetections(
+                frame_index=int(f["frame_index"]),
+                timestamp=float(f["timestamp"]),
+                objects=[Detection.from_json(o) for o in f["objects"]],
+                image_size=(int(f["image_size"][0]), int(f["image_size"][1])),
+                dropped_no_depth=int(f["dropped_no_depth"]),
+            )
+            return fd, dict(d.get("summary", {}))
+        except (OSError, ValueError, KeyError, TypeError, IndexError):
+            return None  # missing or damaged: redo the frame
+
+    def save(self, index: int, key: str, fd: FrameDetections, summary: dict[str, Any]) -> None:
+        doc = {"cache_version": CACHE_VERSION, "key": key, "frame": fd.to_json(), "summary": summary}
+        write_text_atomic(self.path(index), json.dumps(doc, separators=(",", ":")) + "\n")
+
+
+def _progress(enabled: bool, total: int, label: str):
+    if not enabled:
+        return nullcontext(None)
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(
+        TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+        TextColumn("{task.fields[note]}"), console=Console(stderr=True), transient=False,
+    )
+
+
+def _segment_frames(
+    report: SegmentReport,
+    indices: list[int],
+    label: str,
+    progress: bool,
+    cache: _FrameCache,
+    key_of: Callable[[int], str],
+    outputs_of: Callable[[int], list[Path]],
+    compute: Callable[[int], tuple[FrameDetections, dict[str, Any]]],
+) -> list[FrameDetections]:
+    """Each frame from the cache when its key matches and its extra outputs exist, else computed and cached.
+    `compute` returns the frame's detections and a summary whose "seconds" is its segmentation time."""
+    results: dict[int, FrameDetections] = {}
+    with _progress(progress, len(indices), label) as bar:
+        task = bar.add_task(label, total=len(indices), note="") if bar is not None else None
+        for index in indices:
+            key = key_of(index)
+            cached = cache.load(index, key)
+            if cached is not None and all(p.is_file() for p in outputs_of(index)):
+                fd, summary = cached
+                report.reused += 1
+            else:
+                fd, summary = compute(index)
+                cache.save(index, key, fd, summary)
+                report.computed += 1
+                report.seconds.append(float(summary["seconds"]))
+            report.dropped_small += int(summary.get("dropped_small", 0))
+            report.dropped_border += int(summary.get("dropped_border", 0))
+            results[index] = fd
+            if bar is not None:
+                bar.update(task, advance=1, note=f"{len(fd.objects)} objects")
+    frames = [results[i] for i in indices]
+    report.frames = len(frames)
+    report.objects = sum(len(f.objects) for f in frames)
+    report.dropped_no_depth = sum(f.dropped_no_depth for f in frames)
+    return frames
+
+
+def _frame(sequence: FrameSource, index: int) -> Frame:
+    if not 0 <= index < len(sequence):
+        raise InputError(None, f"frame {index} is not in the dataset ({len(sequence)} frames): wrong DATASET?")
+    return sequence[index]
+
+
+def _label_image(masks: list[np.ndarray], shape: tuple[int, int]) -> np.ndarray:
+    """uint16 image: 0 = no object, j + 1 = detection j (a later one wins where masks overlap)."""
+    out = np.zeros(shape, np.uint16)
+    for j, m in enumerate(masks):
+        out[resize_nearest(m, shape)] = j + 1
+    return out
+
+
+def _check_stamp(store_path: Path, feature_stamp: float, frame: Frame, index: int) -> None:
+    if abs(feature_stamp - frame.timestamp) > _STAMP_TOLERANCE:
+        raise InputError(
+            store_path,
+            f"features are for t = {feature_stamp:.6f} but dataset frame {index} is at t = {frame.timestamp:.6f} "
+            "(features extracted from another dataset?)",
+        )
+
+
+def _open_set(
+    run_dir: Path, store: FeatureStore, manifest: dict[str, Any] | None, sequence: FrameSource,
+    dataset_id: dict[str, str], cfg: SegmentConfig, overlays: Path | None, progress: bool, out,
+) -> SegmentReport:
+    from loss_slam_cli.segment.open_set import segment_frame
+    from loss_slam_cli.segment.overlays import open_set_overlay, write_png
+
+    manifest = manifest or {}
+    indices = [int(i) for i in manifest.get("frames", store.indices())]
+    if not indices:
+        raise InputError(store.root, "the feature store holds no frames")
+    params = {k: getattr(cfg, k) for k in _OPEN_SET_KEYS}
+    masks_dir = run_dir / "masks"
+    report = SegmentReport(path=Path(out) if out else run_dir / OPEN_SET_OUTPUT, mode="open-set")
+
+    def key_of(index: int) -> str:
+        feature_file = store.frame_path(index)
+        if not feature_file.is_file():
+            raise InputError(feature_file, "missing feature file (run `loss-slam extract` again)")
+        return _digest({"v": CACHE_VERSION, "params": params, "features": _file_sha256(feature_file), "dataset": dataset_id})
+
+    def outputs_of(index: int) -> list[Path]:
+        return _extra_outputs(index, overlays, masks_dir if cfg.save_masks else None)
+
+    def compute(index: int) -> tuple[FrameDetections, dict[str, Any]]:
+        features = store.read(index)
+        frame = _frame(sequence, index)
+        _check_stamp(store.frame_path(index), features.timestamp, frame, index)
+        t0 = time.perf_counter()
+        dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features, cfg)
+        seconds = time.perf_counter() - t0
+        h, w = frame.rgb.shape[:2]
+        if overlays is not None:
+            write_png(overlays / _png_name(index), open_set_overlay(debug, dets))
+        if cfg.save_masks:
+            kept = [inst.mask for inst, ok in zip(debug.instances, debug.lifted) if ok]
+            write_png(masks_dir / _png_name(index), _label_image(kept, (h, w)))
+        fd = FrameDetections(index, frame.timestamp, dets, (w, h), debug.dropped_no_depth)
+        return fd, {**debug.summary(), "seconds": round(seconds, 6)}
+
+    cache = _FrameCache(run_dir / "segments" / "open-set")
+    frames = _segment_frames(report, indices, "segment", progress, cache, key_of, outputs_of, compute)
+    latent_dim = next((len(o.latent) for f in frames for o in f.objects), 0)
+    if latent_dim == 0:
+        latent_dim = int(store.read(indices[0]).descriptors.shape[-1])
+    write_detections(
+        report.path, frames, latent_dim, "segment",
+        encoder=manifest.get("encoder"), segment=dataclasses.asdict(cfg), dataset=dataset_id,
+        loss_slam_version=__version__,
+    )
+    return report
+
+
+def _closed_set(
+    run_dir: Path, manifest: dict[str, Any] | None, sequence: FrameSource, dataset_id: dict[str, str],
+    cfg: SegmentConfig, overlays: Path | None, progress: bool, out,
+) -> SegmentReport:
+    from loss_slam_cli.segment.closed_set import closed_set_frame, match_frames, read_external_detections
+    from loss_slam_cli.segment.overlays import closed_set_overlay, write_png
+
+    ext = read_external_detections(cfg.external_detections, cfg.num_classes)
+    by_frame = match_frames(ext, sequence.timestamps, cfg.max_time_diff)
+    indices = [int(i) for i in manifest["frames"]] if manifest and "frames" in manifest else sorted(by_frame)
+    params = {k: getattr(cfg, k) for k in _CLOSED_SET_KEYS}
+    file_key = {"v": CACHE_VERSION, "params": params, "num_classes": ext.num_classes,
+                "file": _file_sha256(ext.path), "dataset": dataset_id}
+    masks_dir = run_dir / "masks_closed_set"
+    report = SegmentReport(path=Path(out) if out else run_dir / CLOSED_SET_OUTPUT, mode="closed-set")
+
+    def outputs_of(index: int) -> list[Path]:
+        return _extra_outputs(index, overlays, masks_dir if cfg.save_masks else None)
+
+    def compute(index: int) -> tuple[FrameDetections, dict[str, Any]]:
+        frame = _frame(sequence, index)
+        h, w = frame.rgb.shape[:2]
+        t0 = time.perf_counter()
+        dets, masks, dropped = closed_set_frame(
+            by_frame.get(index), (h, w), frame.depth, frame.K, ext, cfg.erosion_kernel, cfg.min_score
+        )
+        seconds = time.perf_counter() - t0
+        if overlays is not None:
+            write_png(overlays / _png_name(index), closed_set_overlay(frame.rgb, masks, dets, ext.class_names))
+        if cfg.save_masks:
+            write_png(masks_dir / _png_name(index), _label_image(masks, (h, w)))
+        return FrameDetections(index, frame.timestamp, dets, (w, h), dropped), {"seconds": round(seconds, 6)}
+
+    cache = _FrameCache(run_dir / "segments" / "closed-set")
+    frames = _segment_frames(
+        report, indices, "closed-set", progress, cache, lambda i: _digest({**file_key, "frame": i}), outputs_of, compute
+    )
+    write_detections(
+        report.path, frames, ext.num_classes, "closed-set",
+        external_detections=str(ext.path), class_names=ext.class_names, segment=dataclasses.asdict(cfg),
+        dataset=dataset_id, loss_slam_version=__version__,
+    )
+    return report
+
+
+def _png_name(index: int) -> str:
+    return f"frame_{index:06d}.png"
+
+
+def _extra_outputs(index: int, overlays: Path | None, masks_dir: Path | None) -> list[Path]:
+    return [d / _png_name(index) for d in (overlays, masks_dir) if d is not None]

@@ -1,0 +1,177 @@
+"""segment_frame on hand-painted RGB-D frames with hand-built (oracle) features and known ground truth."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from segment_helpers import DEPTH_SIGMA, FLOOR, WALL, PaintedObject, features_for, iou, paint_frame
+
+from loss_slam_cli.config import SegmentConfig
+from loss_slam_cli.segment.open_set import segment_frame
+from loss_slam_cli.segment.oracle_features import load_shape_for, region_code
+from loss_slam_cli.segment.presets import apply_preset
+from loss_slam_cli.segment.resample import resize_nearest
+
+PAPER = SegmentConfig()
+
+
+def touches_border(mask):
+    return mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()
+
+
+def check_against_ground_truth(frame, dets, debug, min_area_at_image):
+    """Every object above the size limit found with IoU >= 0.8, border objects not, 3-D points on the surface."""
+    h, w = frame.ids.shape
+    expected = {
+        o.id for o in frame.objects
+        if (frame.ids == o.id).sum() >= min_area_at_image and not touches_border(frame.ids == o.id)
+    }
+    kept = [inst for inst, ok in zip(debug.instances, debug.lifted) if ok]
+    assert len(kept) == len(dets)
+    found = {}
+    for inst, det in zip(kept, dets):
+        mask = resize_nearest(inst.mask, (h, w))
+        gt_id = int(np.bincount(np.maximum(frame.ids[mask], 0)).argmax())
+        assert gt_id in expected, f"detection of {gt_id}, which touches the border or does not exist"
+        assert gt_id not in found, f"object {gt_id} detected twice"
+        found[gt_id] = (mask, det)
+    assert set(found) == expected
+    for gt_id, (mask, det) in found.items():
+        truth = frame.ids == gt_id
+        assert iou(mask, truth) >= 0.8
+        true_z = next(o.depth for o in frame.objects if o.id == gt_id)
+        # 3-D point: on the object's (fronto-parallel) surface within the depth noise, on the ray through
+        # the mask centroid, which lies on the object
+        assert abs(det.point[2] - true_z) <= DEPTH_SIGMA
+        np.testing.assert_allclose(np.linalg.norm(det.bearing), 1.0)
+        np.testing.assert_allclose(det.point, det.bearing * det.range, atol=1e-9)
+        uvw = frame.K @ det.point
+        u, v = uvw[0] / uvw[2], uvw[1] / uvw[2]
+        np.testing.assert_allclose([u, v], det.pixel, atol=1e-6)
+        ys, xs = np.nonzero(truth)
+        assert abs(u - xs.mean()) < 2.0 and abs(v - ys.mean()) < 2.0
+        assert det.depth_spread <= 2 * DEPTH_SIGMA
+        # pixel quantities at image resolution
+        assert det.area == mask.sum()
+        x0, y0, x1, y1 = det.bbox
+        assert mask[y0:y1, x0:x1].sum() == mask.sum()
+    return found
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_recovers_every_object_at_the_paper_defaults(seed):
+    frame = paint_frame(seed=seed)
+    features = features_for(frame, frame_index=seed)
+    dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features, PAPER)
+    found = check_against_ground_truth(frame, dets, debug, PAPER.min_area)
+    assert len(found) == 3  # object 4 touches the border
+    assert debug.counts.dropped_border >= 1
+    assert debug.dropped_no_depth == 0
+
+
+def test_latent_is_the_centroid_of_the_detections_own_cluster():
+    frame = paint_frame(seed=2)
+    features = features_for(frame, frame_index=2)
+    dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features, PAPER)
+    assert dets
+    codes = {i: region_code(i, 384, seed=2) for i in (WALL, FLOOR, 1, 2, 3, 4)}
+    for det, inst in zip(dets, [i for i, ok in zip(debug.instances, debug.lifted) if ok]):
+        np.testing.assert_allclose(det.latent, debug.clustering.centroids[det.cluster], atol=1e-7)
+        np.testing.assert_allclose(np.linalg.norm(det.latent), 1.0, atol=1e-5)
+        assert det.saliency == pytest.approx(debug.mean_saliency[det.cluster])
+        assert det.saliency > PAPER.saliency_threshold
+        # ... and that centroid is the code of the object the detection covers, not another cluster's
+        gt = int(np.bincount(np.maximum(frame.ids[resize_nearest(inst.mask, frame.ids.shape)], 0)).argmax())
+        best = max(codes, key=lambda i: float(codes[i] @ det.latent))
+        assert best == gt
+
+
+def test_paper_geometry_load_size_differs_from_the_image():
+    """Smaller side resized to 350 as in the paper: masks go grid -> load size -> image resolution."""
+    frame = paint_frame(seed=3)
+    load = load_shape_for(frame.ids.shape, 350)
+    assert load == (350, 467)
+    features = features_for(frame, frame_index=3, load_shape=load)
+    dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features, PAPER)
+    assert debug.label_image.shape == load
+    scale = (frame.ids.size / (load[0] * load[1]))
+    check_against_ground_truth(frame, dets, debug, PAPER.min_area * scale)
+
+
+def test_small_objects_are_dropped():
+    objects = [PaintedObject(1, "rect", (40, 40, 120, 120), (200, 40, 40), 1.5),
+               PaintedObject(2, "rect", (200, 60, 225, 90), (40, 60, 210), 1.2)]  # 25 x 30 = 750 px
+    frame = paint_frame(objects=objects, seed=5)
+    dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features_for(frame), PAPER)
+    assert len(dets) == 1 and debug.counts.dropped_small >= 1
+    check_against_ground_truth(frame, dets, debug, PAPER.min_area)
+
+
+def test_same_inputs_same_detections():
+    frame = paint_frame(seed=6)
+    features = features_for(frame)
+    a, _ = segment_frame(frame.rgb, frame.depth, frame.K, features, PAPER)
+    b, _ = segment_frame(frame.rgb, frame.depth, frame.K, features, PAPER)
+    assert [d.to_json() for d in a] == [d.to_json() for d in b]
+
+
+@pytest.mark.parametrize("cfg", [apply_preset(SegmentConfig(preset="fast")), SegmentConfig(elbow_pick="previous")])
+def test_fast_preset_and_elbow_previous_also_recover_the_objects(cfg):
+    frame = paint_frame(seed=7)
+    dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features_for(frame), cfg)
+    assert len(check_against_ground_truth(frame, dets, debug, cfg.min_area)) == 3
+
+
+def test_keep_border_keeps_the_cut_object():
+    frame = paint_frame(seed=8)
+    cfg = dataclasses.replace(PAPER, drop_border=False)
+    dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features_for(frame), cfg)
+    assert debug.counts.dropped_border == 0
+    assert any(d.bbox[2] == frame.ids.shape[1] for d in dets)
+
+
+# ------------------------------------------------------------------------------------------------
+# degenerate frames: zero objects, no crash
+
+SMALL = dict(width=160, height=120)
+
+
+def test_all_background():
+    frame = paint_frame(objects=[], seed=9, **SMALL)
+    dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features_for(frame), PAPER)
+    assert dets == [] and debug.salient == []
+
+
+def test_one_colour_image():
+    frame = paint_frame(objects=[], seed=10, **SMALL)
+    rgb = np.full_like(frame.rgb, 128)
+    ids = np.full(frame.ids.shape, 1)  # one region, "salient" everywhere
+    features = features_for(dataclasses.replace(frame, ids=ids))
+    dets, debug = segment_frame(rgb, frame.depth, frame.K, features, PAPER)
+    assert dets == []
+    assert debug.clustering.k <= 2  # one region (the "stop" pick may split it once)
+
+
+def test_all_nan_depth():
+    frame = paint_frame(seed=11)
+    depth = np.full_like(frame.depth, np.nan)
+    dets, debug = segment_frame(frame.rgb, depth, frame.K, features_for(frame), PAPER)
+    assert dets == []
+    assert debug.dropped_no_depth == 3  # found, then dropped for lack of depth, and counted
+
+
+def test_single_cluster_without_noise():
+    frame = paint_frame(seed=12, **SMALL, objects=[PaintedObject(1, "rect", (40, 30, 110, 90), (200, 40, 40), 1.5)])
+    features = features_for(frame, descriptor_noise=0.0)
+    features.descriptors[:] = features.descriptors[0, 0]  # every descriptor identical
+    dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features, PAPER)
+    assert debug.clustering.k == 1
+    assert dets == []
+
+
+def test_zero_saliency_and_tiny_image():
+    frame = paint_frame(seed=13, width=32, height=24, objects=[])
+    features = features_for(frame)
+    features.saliency[:] = 0.0
+    dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features, PAPER)
+    assert dets == []
