@@ -34,19 +34,26 @@ class DatasetConfig:
 
 @dataclass
 class ExtractConfig:
+    """Fields at 0 / empty take the preset's value (`paper`: the paper's; `fast`: for CPU robots);
+    `loss-slam extract` records the resolved values in the feature-store manifest."""
+
     encoder: str = "dino_vits8"
-    weights: str = ""
-    preset: str = "paper"
-    load_size: int = 350
-    stride: int = 4
-    layer: int = 11
-    facet: str = "key"
-    saliency_heads: list[int] = field(default_factory=lambda: [0, 2, 4, 5])
+    weights: str = ""  # a weights file; empty = the torch hub cache
+    download: bool = False  # fetch official DINO weights when none are local
+    preset: str = "paper"  # paper | fast
+    load_size: int = 0  # smaller image side after resizing (paper: 350)
+    stride: int = 0  # descriptor stride in pixels at load size (paper: 4)
+    layer: int = -1  # block of the descriptor facet; negative counts from the end (-1 = 11 for ViT-S/B)
+    facet: str = "key"  # key | query | value | token
+    saliency_heads: list[int] = field(default_factory=list)  # CLS-attention heads averaged (paper: 0, 2, 4, 5)
+    saliency_layer: int = -1  # block of the CLS attention
+    saliency_scale: float = 0.0  # saliency image size / load size (paper: 0.5, the "low-res" pass)
+    saliency_stride: int = 0  # stride of the saliency pass (paper: 8)
     every: int = 0  # keyframe subsampling; 0 = auto (5 Hz when the source is faster)
     keyframe_rate: float = 5.0
-    device: str = "cpu"
+    device: str = "cpu"  # cpu | cuda
     batch_size: int = 1
-    dtype: str = "float32"
+    dtype: str = "auto"  # auto | float32 | bfloat16 (auto: bfloat16 where the CPU / GPU has it natively)
 
 
 @dataclass

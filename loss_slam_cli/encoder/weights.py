@@ -162,8 +162,17 @@ def load_into(model: VisionTransformer, checkpoint: Checkpoint, what: str) -> No
     if wrong:
         problems.append("wrong shape: " + _few(wrong))
     if problems:
-        raise InputError(checkpoint.path, f"does not fit {what}: " + "; ".join(problems))
+        held = _describe_held(state)
+        raise InputError(checkpoint.path, f"does not fit {what}{held}: " + "; ".join(problems))
     model.load_state_dict({k: v.float() for k, v in state.items()})
+
+
+def _describe_held(state: Mapping[str, torch.Tensor]) -> str:
+    try:
+        arch = arch_from_state_dict(state)
+    except (ValueError, IndexError):
+        return ""
+    return f" (it holds a {arch.embed_dim}-D, {arch.depth}-block ViT with {arch.patch_size}-pixel patches)"
 
 
 def _is_square(n: int) -> bool:

@@ -1,0 +1,286 @@
+"""`extract`: dense features of a sequence's keyframes into the feature store (RUN/features/), resumable.
+
+The manifest is written first (with `complete: false`), then one file per keyframe, each atomically, then the
+manifest again with `complete: true`. A second run with the same parameters checks every frame file, keeps
+the valid ones and redoes missing or corrupt ones, so an interrupted run resumes where it stopped and ends
+with the same files as an uninterrupted one. Keyframes are processed in fixed batches (the i-th batch is
+always the same frames), so a redone frame is computed exactly as it was the first time.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Iterator, Protocol, Sequence
+
+import numpy as np
+
+from loss_slam_cli import __version__
+from loss_slam_cli.config import DatasetConfig, ExtractConfig
+from loss_slam_cli.encoder.base import Encoder
+from loss_slam_cli.encoder.store import MANIFEST, FeatureStore, FrameFeatures
+from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.frame import Frame
+
+MANIFEST_FORMAT = "loss-slam features"
+MANIFEST_VERSION = 1
+# What decides the frame files' contents; a stored manifest must agree on these to be resumed.
+COMPARED = ("format", "version", "encoder", "dataset", "frames", "timestamps")
+RUNTIME_FIELDS = ("weights", "download", "device", "batch_size")  # recorded under `runtime`, not compared
+
+
+class FrameSource(Protocol):
+    """What extraction reads: a `datasets.Sequence`, or anything with the same few members."""
+
+    path: Path
+    format: str
+
+    def __len__(self) -> int: ...
+
+    def __getitem__(self, index: int) -> Frame: ...
+
+    @property
+    def timestamps(self) -> np.ndarray: ...
+
+
+@dataclass
+class ExtractResult:
+    manifest: dict[str, Any]
+    computed: int  # frames encoded in this run
+    reused: int  # valid frame files kept from an earlier run
+    seconds: float  # wall time spent encoding (loading frames included)
+
+    @property
+    def seconds_per_frame(self) -> float | None:
+        return self.seconds / self.computed if self.computed else None
+
+
+def select_keyframes(timestamps: Sequence[float] | np.ndarray, every: int = 0, keyframe_rate: float = 5.0) -> list[int]:
+    """Dataset indices of the keyframes: every `every`-th frame, or (every = 0) at most `keyframe_rate` Hz.
+
+    The rate rule takes a frame once a keyframe period has passed since the last one, less half the source's
+    median frame period (so 30 Hz gives every 6th frame despite jitter, and dropped frames are skipped over)."""
+    t = np.asarray(timestamps, dtype=np.float64)
+    if every < 0:
+        raise UsageError(f"--every must be >= 0 (0 = {keyframe_rate:g} Hz keyframes), got {every}")
+    if every > 0:
+        return list(range(0, len(t), every))
+    if len(t) == 0 or keyframe_rate <= 0:
+        return list(range(len(t)))
+    period = 1.0 / keyframe_rate
+    source_period = float(np.median(np.diff(t))) if len(t) > 1 else period
+    threshold = period - 0.5 * min(source_period, period)
+    chosen, last = [0], t[0]
+    for i in range(1, len(t)):
+        if t[i] - last >= threshold:
+            chosen.append(i)
+            last = t[i]
+    return chosen
+
+
+def run_extract(
+    dataset_path: str | Path,
+    run_dir: str | Path,
+    dataset_cfg: DatasetConfig,
+    extract_cfg: ExtractConfig,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Features for the keyframes of the dataset at `dataset_path` into RUN/features/; returns the manifest."""
+    return extract_dataset(dataset_path, run_dir, dataset_cfg, extract_cfg, overwrite, progress).manifest
+
+
+def extract_dataset(
+    dataset_path: str | Path,
+    run_dir: str | Path,
+    dataset_cfg: DatasetConfig,
+    extract_cfg: ExtractConfig,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> ExtractResult:
+    from loss_slam_cli.datasets import open_sequence
+    from loss_slam_cli.encoder.registry import build_encoder, resolve_config
+
+    cfg = resolve_config(extract_cfg)
+    encoder = build_encoder(extract_cfg)
+    with open_sequence(dataset_path, dataset_cfg) as seq:
+        return extract_frames(seq, run_dir, encoder, cfg, overwrite=overwrite, progress=progress)
+
+
+def extract_frames(
+    source: FrameSource,
+    run_dir: str | Path,
+    encoder: Encoder,
+    cfg: ExtractConfig,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> ExtractResult:
+    """Encode the keyframes of `source` into RUN/features/ (the seam behind `run_extract`)."""
+    if cfg.batch_size < 1:
+        raise UsageError(f"--batch-size must be >= 1, got {cfg.batch_size}")
+    store = FeatureStore(run_dir)
+    timestamps = np.asarray(source.timestamps, dtype=np.float64)
+    frames = select_keyframes(timestamps, cfg.every, cfg.keyframe_rate)
+    manifest = build_manifest(source, encoder, cfg, frames, [float(timestamps[i]) for i in frames])
+    _prepare_store(store, manifest, overwrite)
+    store.write_manifest(manifest)
+
+    stamp_of = dict(zip(manifest["frames"], manifest["timestamps"]))
+    done = {i for i in frames if _is_done(store, i, stamp_of[i])}
+    computed, started = 0, time.perf_counter()
+    with _progress_bar(progress, total=len(frames), done=len(done)) as advance:
+        for batch in _batches(frames, cfg.batch_size):
+            todo = [i for i in batch if i not in done]
+            if not todo:
+                continue
+            loaded = [source[i] for i in batch]  # the whole batch, so every frame is computed in its usual company
+            features = _encode(encoder, [f.rgb for f in loaded])
+            for i, frame, f in zip(batch, loaded, features):
+                if i in done:
+                    continue
+                store.write(
+                    FrameFeatures(
+                        frame_index=i,
+                        timestamp=stamp_of[i],
+                        descriptors=f.descriptors,
+                        saliency=f.saliency,
+                        load_shape=tuple(f.load_shape),
+                        patch_size=f.patch_size,
+                        stride=f.stride,
+                    )
+                )
+            computed += len(todo)
+            advance(len(todo))
+    seconds = time.perf_counter() - started
+    manifest["complete"] = True
+    store.write_manifest(manifest)
+    return ExtractResult(manifest, computed, len(done), seconds)
+
+
+def build_manifest(
+    source: FrameSource, encoder: Encoder, cfg: ExtractConfig, frames: list[int], timestamps: list[float]
+) -> dict[str, Any]:
+    import torch
+
+    parameters = asdict(cfg)
+    runtime = {name: parameters.pop(name) for name in RUNTIME_FIELDS}
+    runtime["weights"] = getattr(encoder, "weights_origin", {"path": cfg.weights})
+    runtime.update(torch=torch.__version__, threads=torch.get_num_threads())
+    return {
+        "format": MANIFEST_FORMAT,
+        "version": MANIFEST_VERSION,
+        "package_version": __version__,
+        "encoder": encoder.describe(),
+        "weights_sha256": encoder.describe().get("weights_sha256", ""),
+        "parameters": parameters,
+        "dataset": {"path": str(Path(source.path).resolve()), "format": source.format, "frames": len(source)},
+        "frames": frames,
+        "timestamps": timestamps,
+        "runtime": runtime,
+        "complete": False,
+    }
+
+
+def _prepare_store(store: FeatureStore, manifest: dict[str, Any], overwrite: bool) -> None:
+    """Refuse to mix features made with other parameters into a store, unless told to replace them."""
+    path = store.root / MANIFEST
+    leftovers = store.indices()
+    if store.exists():
+        try:
+            stored = store.read_manifest()
+        except InputError:
+            if not overwrite:
+                raise
+            stored = None
+        if stored is not None and not overwrite:
+            differences = _differences({k: stored.get(k) for k in COMPARED}, {k: manifest[k] for k in COMPARED})
+            if differences:
+                raise InputError(
+                    path, f"feature store made with other parameters ({differences}); pass --overwrite to replace it"
+                )
+            return
+    elif leftovers and not overwrite:
+        raise InputError(store.root, f"{len(leftovers)} frame files but no {MANIFEST}; pass --overwrite to replace them")
+    for i in leftovers:
+        store.frame_path(i).unlink(missing_ok=True)
+
+
+def _differences(stored: dict[str, Any], asked: dict[str, Any], shown: int = 3) -> str:
+    a, b = _flatten(stored), _flatten(asked)
+    keys = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    text = [f"{k}: stored {_short(a.get(k))}, asked {_short(b.get(k))}" for k in keys[:shown]]
+    return "; ".join(text) + (f"; +{len(keys) - shown} more" if len(keys) > shown else "")
+
+
+def _flatten(value: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(value, dict):
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+        return out
+    return {prefix.rstrip("."): value}
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:37]}..."
+
+
+def _is_done(store: FeatureStore, index: int, timestamp: float) -> bool:
+    """A frame file that loads, is intact (zip CRC) and belongs to this keyframe."""
+    try:
+        f = store.read(index)
+    except InputError:
+        return False
+    return f.frame_index == index and f.timestamp == timestamp
+
+
+def _encode(encoder: Encoder, images: list[np.ndarray]):
+    batch_fn = getattr(encoder, "features_batch", None)
+    if batch_fn is not None:
+        return batch_fn(images)
+    return [encoder.features(rgb) for rgb in images]
+
+
+def _batches(frames: list[int], size: int) -> Iterator[list[int]]:
+    for start in range(0, len(frames), size):
+        yield frames[start : start + size]
+
+
+class _progress_bar:
+    """A rich progress bar on stderr (frames, frames/s, ETA); `advance(n)` per encoded batch."""
+
+    def __init__(self, enabled: bool, total: int, done: int):
+        self.enabled, self.total, self.done = enabled, total, done
+        self._progress = None
+
+    def __enter__(self):
+        if not self.enabled:
+            return lambda n: None
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self._progress = Progress(
+            TextColumn("extract"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[rate]}"),
+            TimeRemainingColumn(),
+            console=Console(stderr=True),
+        )
+        self._progress.__enter__()
+        task = self._progress.add_task("extract", total=self.total, completed=self.done, rate="")
+        started, counted = time.perf_counter(), 0
+
+        def advance(n: int) -> None:
+            nonlocal counted
+            counted += n
+            rate = counted / max(time.perf_counter() - started, 1e-9)
+            self._progress.update(task, advance=n, rate=f"{rate:.2f} frames/s")
+
+        return advance
+
+    def __exit__(self, *exc: object) -> None:
+        if self._progress is not None:
+            self._progress.__exit__(*exc)
