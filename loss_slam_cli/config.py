@@ -30,6 +30,9 @@ class DatasetConfig:
     groundtruth_topic: str = ""
     sync_tolerance: float = 0.02  # s, RGB <-> depth <-> odometry association
     intrinsics: list[float] = field(default_factory=list)  # fx, fy, cx, cy; empty = from the source
+    odometry_frames: str = ""  # "PARENT,CHILD" when odometry_topic is a /tf topic
+    groundtruth_frames: str = ""  # "PARENT,CHILD" when groundtruth_topic is a /tf topic
+    typestore: str = ""  # ROS2 bags without embedded definitions: e.g. ROS2_HUMBLE; empty = from the bag's ros_distro
 
 
 @dataclass
