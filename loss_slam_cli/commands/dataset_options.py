@@ -1,0 +1,86 @@
+"""The dataset options every command that reads a dataset shares (info, extract, slam, ...).
+
+    @app.command("info")
+    @dataset_options
+    def info(ctx: typer.Context, path: Path = typer.Argument(...), dataset: DatasetConfig = None): ...
+
+The command needs a `ctx: typer.Context` parameter: the loaded Config is `ctx.obj`.
+
+`@dataset_options` adds `--format`, `--rgb-topic`, ..., `--intrinsics` (in a "Dataset" help panel)
+to the command and calls it with `dataset=` the `[dataset]` config section with the given flags
+applied over it (defaults < config file < flags).
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import typing
+from collections.abc import Callable
+from typing import Annotated, Any, Optional
+
+import typer
+
+from loss_slam_cli.config import DatasetConfig, override
+from loss_slam_cli.errors import UsageError
+
+PANEL = "Dataset"
+
+DATASET_OPTIONS: dict[str, tuple[type, Any]] = {
+    "format": (str, typer.Option("--format", help="Reader: auto | tum | rosbag1 | rosbag2 | mcap (auto: guessed from the path).", rich_help_panel=PANEL)),
+    "rgb_topic": (str, typer.Option("--rgb-topic", help="Bag/MCAP topic of the colour images (default: the one Image/CompressedImage colour topic).", rich_help_panel=PANEL)),
+    "depth_topic": (str, typer.Option("--depth-topic", help="Topic of the depth images (16UC1 mm, 32FC1 m, compressedDepth).", rich_help_panel=PANEL)),
+    "camera_info_topic": (str, typer.Option("--camera-info-topic", help="sensor_msgs/CameraInfo topic giving K (default: the one nearest the RGB topic).", rich_help_panel=PANEL)),
+    "odometry_topic": (str, typer.Option("--odometry-topic", help="Odometry, PoseStamped, PoseWithCovarianceStamped, TransformStamped or /tf topic.", rich_help_panel=PANEL)),
+    "odometry_frames": (str, typer.Option("--odometry-frames", help="PARENT,CHILD transform when --odometry-topic is a tf topic (e.g. odom,base_link).", rich_help_panel=PANEL)),
+    "groundtruth_topic": (str, typer.Option("--groundtruth-topic", help="Ground-truth pose topic (default: a pose topic named *groundtruth*).", rich_help_panel=PANEL)),
+    "groundtruth_frames": (str, typer.Option("--groundtruth-frames", help="PARENT,CHILD transform when --groundtruth-topic is a tf topic.", rich_help_panel=PANEL)),
+    "sync_tolerance": (float, typer.Option("--sync-tolerance", help=f"Max RGB<->depth (and odometry) stamp difference in seconds (default {DatasetConfig().sync_tolerance}).", rich_help_panel=PANEL)),
+    "intrinsics": (str, typer.Option("--intrinsics", help="fx,fy,cx,cy in pixels; wins over calibration files and CameraInfo.", rich_help_panel=PANEL)),
+    "typestore": (str, typer.Option("--typestore", help="ROS2 bags without embedded types: e.g. ROS2_HUMBLE, ROS2_JAZZY (default: the bag's ros_distro).", rich_help_panel=PANEL)),
+}
+
+
+def dataset_config(base: DatasetConfig, **flags: Any) -> DatasetConfig:
+    """`base` with the given (not None) dataset flags applied and checked."""
+    from loss_slam_cli.datasets import FORMATS
+    from loss_slam_cli.datasets.intrinsics import parse_intrinsics_option
+
+    unknown = set(flags) - set(DATASET_OPTIONS)
+    if unknown:
+        raise TypeError(f"unknown dataset options {sorted(unknown)}")
+    if flags.get("format") is not None and flags["format"] not in FORMATS:
+        raise UsageError(f"--format {flags['format']}: unknown format (known: {', '.join(FORMATS)})")
+    if flags.get("sync_tolerance") is not None and not flags["sync_tolerance"] > 0:
+        raise UsageError(f"--sync-tolerance {flags['sync_tolerance']}: must be > 0 seconds")
+    if flags.get("intrinsics") is not None:
+        flags["intrinsics"] = parse_intrinsics_option(flags["intrinsics"])
+    return override(base, **flags)
+
+
+def dataset_options(command: Callable[..., Any]) -> Callable[..., Any]:
+    """Decorator for a Typer command with a `dataset` parameter: see the module docstring."""
+    hints = typing.get_type_hints(command, include_extras=True)
+    signature = inspect.signature(command)
+    if "dataset" not in signature.parameters:
+        raise TypeError(f"{command.__name__} needs a 'dataset' parameter to receive the DatasetConfig")
+    params = [p.replace(annotation=hints.get(p.name, p.annotation)) for n, p in signature.parameters.items() if n != "dataset"]
+    params += [
+        inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=Annotated[Optional[kind], option])
+        for name, (kind, option) in DATASET_OPTIONS.items()
+    ]
+
+    if "ctx" not in signature.parameters:
+        raise TypeError(f"{command.__name__} needs a 'ctx: typer.Context' parameter (the loaded Config is ctx.obj)")
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        flags = {name: kwargs.pop(name, None) for name in DATASET_OPTIONS}
+        obj = kwargs["ctx"].obj
+        base = obj.dataset if obj is not None else DatasetConfig()
+        return command(*args, dataset=dataset_config(base, **flags), **kwargs)
+
+    del wrapper.__wrapped__  # typer must see the new signature, not the command's
+    wrapper.__signature__ = signature.replace(parameters=params)  # type: ignore[attr-defined]
+    wrapper.__annotations__ = {p.name: p.annotation for p in params}
+    return wrapper

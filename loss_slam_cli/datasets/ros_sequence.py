@@ -1,0 +1,205 @@
+"""An RGB-D sequence over any `MessageSource` (ROS1 bag, ROS2 bag, MCAP file).
+
+Opening indexes the stamps of the RGB and depth topics (12 bytes of each message, no pixels),
+pairs them one-to-one by nearest header stamp within `sync_tolerance`, reads the intrinsics and
+the (small) pose streams, and decodes the first frame to check it. `seq[i]` fetches two messages.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from loss_slam_cli.config import DatasetConfig
+from loss_slam_cli.datasets.intrinsics import intrinsics_from_values
+from loss_slam_cli.datasets.message_source import MessageIndex, MessageSource
+from loss_slam_cli.datasets.ros_messages import (
+    TF_MESSAGE,
+    MessageError,
+    camera_matrix,
+    decode_depth,
+    decode_pose,
+    decode_rgb,
+    header_stamp,
+    nanoseconds_to_seconds,
+    tf_transforms,
+)
+from loss_slam_cli.datasets.sequence import Sequence, Stream
+from loss_slam_cli.datasets.sync import associate_one_to_one, poses_at
+from loss_slam_cli.datasets.topic_selection import TopicChoice, choose_topics
+from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.frame import Frame
+from loss_slam_cli.trajectory import Trajectory
+
+
+def _frames_option(text: str, option: str) -> tuple[str, str]:
+    parts = [p.strip().lstrip("/") for p in text.replace("->", ",").split(",")]
+    if len(parts) != 2 or not all(parts):
+        raise UsageError(f"{option} {text!r}: expected PARENT,CHILD (e.g. odom,base_link)")
+    return parts[0], parts[1]
+
+
+class RosSequence(Sequence):
+    """Frames from the RGB and depth topics of a recording of ROS messages."""
+
+    def __init__(self, source: MessageSource, cfg: DatasetConfig | None = None):
+        super().__init__(source.path)
+        self.source = source
+        self.format = source.format
+        cfg = cfg or DatasetConfig()
+        try:
+            self._open(cfg)
+        except BaseException:
+            source.close()
+            raise
+
+    def _open(self, cfg: DatasetConfig) -> None:
+        source = self.source
+        self.topics: TopicChoice = choose_topics(source, cfg)
+        rgb, depth = self.topics.rgb, self.topics.depth
+        self._rgb: MessageIndex = source.index(rgb)
+        self._depth: MessageIndex = source.index(depth)
+        if len(self._rgb.stamps) == 0 or len(self._depth.stamps) == 0:
+            empty = rgb if len(self._rgb.stamps) == 0 else depth
+            raise source.error(empty, "has no messages")
+        pairs = associate_one_to_one(self._rgb.stamps, self._depth.stamps, cfg.sync_tolerance)
+        if len(pairs) == 0:
+            raise InputError(
+                source.path,
+                f"no {rgb} image has a {depth} image within {cfg.sync_tolerance} s "
+                f"(RGB stamps {self._rgb.stamps[0]:.6f}..{self._rgb.stamps[-1]:.6f}, "
+                f"depth {self._depth.stamps[0]:.6f}..{self._depth.stamps[-1]:.6f}; see --sync-tolerance)",
+            )
+        self._pairs = pairs
+        self._tolerance = cfg.sync_tolerance
+        self._stamps = self._rgb.stamps[pairs[:, 0]]
+        self._K, self.intrinsics_source = self._intrinsics(cfg)
+        self._groundtruth = self._pose_stream(self.topics.groundtruth, cfg.groundtruth_frames, "groundtruth")
+        self._odometry = self._pose_stream(self.topics.odometry, cfg.odometry_frames, "odometry")
+        self._frame_odometry = (
+            poses_at(self._odometry, self._stamps, cfg.sync_tolerance) if self._odometry is not None else None
+        )
+        first = self._load(0)
+        self._size = (first.rgb.shape[1], first.rgb.shape[0])
+
+    def _intrinsics(self, cfg: DatasetConfig) -> tuple[np.ndarray, str]:
+        if cfg.intrinsics:
+            return intrinsics_from_values(cfg.intrinsics), "--intrinsics"
+        topic = self.topics.camera_info
+        if topic is None:
+            raise InputError(
+                self.source.path, f"no sensor_msgs/CameraInfo topic for {self.topics.rgb}; pass --intrinsics fx,fy,cx,cy"
+            )
+        msg = self.source.first_message(topic)
+        if msg is None:
+            raise self.source.error(topic, "has no messages; pass --intrinsics fx,fy,cx,cy")
+        try:
+            return camera_matrix(msg), topic
+        except (MessageError, AttributeError, ValueError) as exc:
+            raise self.source.error(topic, str(exc)) from None
+
+    def _pose_stream(self, topic: str | None, frames: str, role: str) -> Trajectory | None:
+        """All poses of an Odometry / PoseStamped / ... topic, or of one parent->child pair of a /tf topic."""
+        if topic is None:
+            return None
+        source = self.source
+        msgtype = source.topics[topic].msgtype
+        stamps: list[float] = []
+        positions: list[list[float]] = []
+        quaternions: list[list[float]] = []
+        option = f"--{role}-frames"
+        wanted = _frames_option(frames, option) if frames else None
+        seen: set[tuple[str, str]] = set()
+        try:
+            for log_ns, msg in source.decoded_messages(topic):
+                if msgtype == TF_MESSAGE:
+                    for parent, child, transform in tf_transforms(msg):
+                        seen.add((parent, child))
+                        if (parent, child) == wanted:
+                            t, q = decode_pose(transform, "geometry_msgs/msg/TransformStamped")
+                            stamp = header_stamp(transform)
+                            stamps.append(nanoseconds_to_seconds(log_ns) if stamp is None else stamp)
+                            positions.append(t)
+                            quaternions.append(q)
+                    continue
+                t, q = decode_pose(msg, msgtype)
+                stamp = header_stamp(msg)
+                stamps.append(nanoseconds_to_seconds(log_ns) if stamp is None else stamp)
+                positions.append(t)
+                quaternions.append(q)
+        except (MessageError, AttributeError) as exc:
+            raise source.error(topic, str(exc)) from None
+        if msgtype == TF_MESSAGE and wanted is None:
+            pairs = "  ".join(f"{option} {p},{c}" for p, c in sorted(seen)) or "(it holds no transforms)"
+            raise UsageError(f"{source.path}: {topic} is a tf topic, choose a transform: {pairs}")
+        if not stamps:
+            what = f"no {wanted[0]} -> {wanted[1]} transform (it has: {', '.join(f'{p},{c}' for p, c in sorted(seen))})" if wanted else "no messages"
+            raise source.error(topic, what)
+        order = np.argsort(np.array(stamps), kind="stable")
+        return Trajectory(np.array(stamps)[order], np.array(positions)[order], np.array(quaternions)[order])
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    def _load(self, index: int) -> Frame:
+        i, j = self._pairs[index]
+        rgb_topic, depth_topic = self.topics.rgb, self.topics.depth
+        source = self.source
+        rgb_msg = source.message_at(rgb_topic, int(self._rgb.log_ns[i]), int(self._rgb.ordinal[i]))
+        depth_msg = source.message_at(depth_topic, int(self._depth.log_ns[j]), int(self._depth.ordinal[j]))
+        try:
+            rgb = decode_rgb(rgb_msg, source.topics[rgb_topic].msgtype)
+        except (MessageError, AttributeError) as exc:
+            raise source.error(rgb_topic, str(exc)) from None
+        try:
+            depth = decode_depth(depth_msg, source.topics[depth_topic].msgtype)
+        except (MessageError, AttributeError) as exc:
+            raise source.error(depth_topic, str(exc)) from None
+        if depth.shape != rgb.shape[:2]:
+            raise InputError(
+                source.path,
+                f"depth topic {depth_topic} is {depth.shape[1]}x{depth.shape[0]} but RGB topic {rgb_topic} is "
+                f"{rgb.shape[1]}x{rgb.shape[0]}: the depth must be registered to the RGB camera",
+            )
+        odometry = self._frame_odometry[index] if self._frame_odometry is not None else None
+        return Frame(float(self._stamps[index]), rgb, depth, self._K.copy(), odometry)
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return self._stamps.copy()
+
+    @property
+    def K(self) -> np.ndarray:
+        return self._K.copy()
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        return self._size
+
+    @property
+    def groundtruth(self) -> Trajectory | None:
+        return self._groundtruth
+
+    @property
+    def odometry(self) -> Trajectory | None:
+        return self._odometry
+
+    def streams(self) -> list[Stream]:
+        roles: dict[str, list[str]] = {}
+        for role in ("rgb", "depth", "camera_info", "odometry", "groundtruth"):
+            topic = getattr(self.topics, role)
+            if topic is not None:
+                roles.setdefault(topic, []).append(role)
+        return [Stream(n, t.msgtype, t.count, "+".join(roles.get(n, []))) for n, t in sorted(self.source.topics.items())]
+
+    def sync_summary(self) -> dict[str, Any]:
+        return {
+            "rgb": len(self._rgb.stamps),
+            "depth": len(self._depth.stamps),
+            "pairs": len(self),
+            "tolerance_s": self._tolerance,
+        }
+
+    def close(self) -> None:
+        self.source.close()
