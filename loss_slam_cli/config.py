@@ -86,9 +86,29 @@ class SegmentConfig:
 @dataclass
 class SlamConfig:
     backend: str = "em"  # ml | mm | em
-    odometry: str = "dataset"  # dataset | noisy-gt:M | PATH.tum
-    seed: int = 0
+    odometry: str = "dataset"  # dataset | noisy-gt:M[:SEED] | PATH (TUM file)
+    seed: int = 0  # seed of noisy-gt odometry when the spec has none
     geometric_only: bool = False
+    detections: str = ""  # "" = RUN/detections.jsonl (made by extract + segment if missing) | oracle | PATH
+    # data association (not published by the authors; chosen in docs/slam.md)
+    alpha: float = 0.8  # cosine-similarity gate on latents
+    beta: float = 0.99  # chi-square (3 dof) probability of the Mahalanobis gate
+    search_radius: float = 1.5  # m, candidate landmarks around the detection's predicted world point
+    # landmark measurement noise: bearing pixel_sigma / f (rad), range range_sigma + range_sigma_quadratic * r^2
+    pixel_sigma: float = 2.0  # px
+    focal_length: float = 0.0  # px; 0 = from the detections header, else the dataset's intrinsics
+    range_sigma: float = 0.02  # m
+    range_sigma_quadratic: float = 0.01  # 1/m
+    # odometry between consecutive keyframes (dataset / TUM-file sources; noisy-gt uses its own known std)
+    odometry_sigma_translation: float = 0.01  # m per keyframe step
+    odometry_sigma_rotation: float = 0.005  # rad per keyframe step
+    noisy_gt_base_std: float = 0.001  # noisy-gt:M adds N(0, (base * M)^2) per axis to each keyframe step
+    odometry_max_gap: float = 1.0  # s; keyframes inside a longer odometry gap are skipped
+    prior_sigma: float = 1e-4  # first pose prior, rad and m
+    relinearize_threshold: float = 0.01
+    relinearize_skip: int = 1
+    grid_refresh_every: int = 20  # keyframes between full refreshes of the landmark spatial index
+    map_png: bool = True
 
 
 @dataclass

@@ -1,14 +1,71 @@
-"""`loss-slam slam` (not built yet)."""
+"""`loss-slam slam`: the iSAM2 back end (ML | MM | EM data association) over a dataset's detections."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Optional
+
 import typer
+
+from loss_slam_cli.commands.dataset_options import dataset_options
+from loss_slam_cli.config import DatasetConfig
+
+_DA = "Data association"
+_NOISE = "Noise models"
+_RUN = "Run"
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("slam", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
-    def slam(ctx: typer.Context) -> None:
-        """Not built yet."""
-        from loss_slam_cli.errors import NotBuiltError
+    @app.command("slam")
+    @dataset_options
+    def slam(
+        ctx: typer.Context,
+        dataset_path: Path = typer.Argument(..., metavar="DATASET", help="TUM RGB-D folder, ROS1 .bag, ROS2 bag folder or .mcap file."),
+        run: Optional[Path] = typer.Option(None, "--run", "-r", help="Run folder (features, detections, outputs). [default: runs/<dataset name>]"),
+        backend: Optional[str] = typer.Option(None, "--backend", "-b", help="ml | mm | em (max-likelihood, max-mixtures, expectation-maximisation). [default: em]"),
+        odometry: Optional[str] = typer.Option(None, "--odometry", help="dataset | noisy-gt:M[:SEED] (the paper's protocol) | a TUM file. [default: dataset]"),
+        detections: Optional[str] = typer.Option(None, "--detections", help="oracle (DATASET/detections_oracle.jsonl) | a detections file. [default: RUN/detections.jsonl, made by extract + segment when missing]"),
+        geometric_only: Optional[bool] = typer.Option(None, "--geometric-only/--open-set", help="Drop the latent gate (the paper's ablation). [default: open-set]", rich_help_panel=_DA),
+        alpha: Optional[float] = typer.Option(None, "--alpha", help="Cosine-similarity gate on latents. [default: 0.8]", rich_help_panel=_DA),
+        beta: Optional[float] = typer.Option(None, "--beta", help="Chi-square probability of the Mahalanobis gate (3 dof). [default: 0.99]", rich_help_panel=_DA),
+        search_radius: Optional[float] = typer.Option(None, "--search-radius", help="Candidate landmarks within this many metres. [default: 1.5]", rich_help_panel=_DA),
+        pixel_sigma: Optional[float] = typer.Option(None, "--pixel-sigma", help="Detection centroid noise in pixels (bearing sigma = this / f). [default: 2]", rich_help_panel=_NOISE),
+        range_sigma: Optional[float] = typer.Option(None, "--range-sigma", help="Range noise at 0 m. [default: 0.02]", rich_help_panel=_NOISE),
+        range_sigma_quadratic: Optional[float] = typer.Option(None, "--range-sigma-quadratic", help="Range noise growth: sigma = range_sigma + this * r^2. [default: 0.01]", rich_help_panel=_NOISE),
+        focal_length: Optional[float] = typer.Option(None, "--focal-length", help="Pixels. [default: detections header, else the dataset's K]", rich_help_panel=_NOISE),
+        seed: Optional[int] = typer.Option(None, "--seed", help="Seed of noisy-gt odometry when the spec has none. [default: 0]", rich_help_panel=_RUN),
+        map_png: Optional[bool] = typer.Option(None, "--map-png/--no-map-png", help="Write RUN/map.png. [default: yes]", rich_help_panel=_RUN),
+        progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar.", rich_help_panel=_RUN),
+        dataset: DatasetConfig = None,  # type: ignore[assignment]
+    ) -> None:
+        """Estimate the trajectory and the object map with GTSAM iSAM2. Each detection is associated by latent
+        cosine similarity (alpha) and a chi-square Mahalanobis gate (beta) against the landmarks nearby; the
+        back end keeps the best hypothesis (ml), a max-mixture (mm) or an EM mixture (em) of them.
 
-        raise NotBuiltError("'slam' is not built yet in this version")
+        Writes RUN/trajectory.tum, odometry.tum, landmarks.json, report.json and map.png.
+
+        Examples:
+
+          loss-slam slam sample_data/sim_room --detections oracle --odometry noisy-gt:3 --backend em
+
+          loss-slam slam rgbd_dataset_freiburg2_pioneer_360 --run runs/pioneer --backend ml
+
+          loss-slam slam sim/ --detections oracle --odometry noisy-gt:5:1 --geometric-only --run runs/geo
+        """
+        import dataclasses
+
+        from rich.console import Console
+
+        from loss_slam_cli.slam.summary import summary_table
+        from loss_slam_cli.config import override
+        from loss_slam_cli.slam.run import run_slam
+
+        slam_cfg = override(
+            ctx.obj.slam, backend=backend, odometry=odometry, detections=detections, geometric_only=geometric_only,
+            alpha=alpha, beta=beta, search_radius=search_radius, pixel_sigma=pixel_sigma, range_sigma=range_sigma,
+            range_sigma_quadratic=range_sigma_quadratic, focal_length=focal_length, seed=seed, map_png=map_png,
+        )
+        cfg = dataclasses.replace(ctx.obj, dataset=dataset, slam=slam_cfg)
+        run_dir = run if run is not None else Path("runs") / (dataset_path.stem if dataset_path.is_file() else dataset_path.resolve().name)
+        outcome = run_slam(dataset_path, run_dir, cfg, progress=progress)
+        Console().print(summary_table(outcome.report, outcome.paths))

@@ -1,0 +1,66 @@
+"""Noise models of the factor graph: landmark measurements, odometry steps and the first-pose prior.
+
+Landmark measurement = bearing (unit ray, 2 dof on the sphere) + range (1 dof), camera optical frame:
+
+    sigma_bearing = pixel_sigma / f                                   (rad, isotropic on the sphere)
+    sigma_range(r) = range_sigma + range_sigma_quadratic * r ** 2     (m, r = measured range)
+
+A centroid that is off by `pixel_sigma` pixels moves the ray by pixel_sigma / f radians; depth sensors
+(structured light, ToF, stereo) lose precision roughly with the square of the distance, and the constant
+term covers the spread of depth inside an object mask at short range.
+
+Odometry between consecutive keyframes: diagonal in gtsam's Pose3 tangent order (rx, ry, rz, tx, ty, tz).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from loss_slam_cli.errors import UsageError
+
+
+def _positive(name: str, value: float) -> float:
+    if not (np.isfinite(value) and value > 0):
+        raise UsageError(f"{name} must be a positive finite number, got {value}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class MeasurementNoise:
+    """Bearing-range measurement noise; range noise grows with the measured range."""
+
+    bearing_sigma: float  # rad
+    range_sigma: float  # m
+    range_sigma_quadratic: float  # 1/m
+
+    def __post_init__(self) -> None:
+        _positive("bearing sigma", self.bearing_sigma)
+        _positive("range_sigma", self.range_sigma)
+        if not (np.isfinite(self.range_sigma_quadratic) and self.range_sigma_quadratic >= 0):
+            raise UsageError(f"range_sigma_quadratic must be >= 0, got {self.range_sigma_quadratic}")
+
+    @classmethod
+    def from_pixels(cls, pixel_sigma: float, focal_length: float, range_sigma: float, quadratic: float) -> "MeasurementNoise":
+        return cls(_positive("pixel_sigma", pixel_sigma) / _positive("focal length", focal_length), range_sigma, quadratic)
+
+    def sigmas(self, measured_range: float) -> np.ndarray:
+        """(bearing, bearing, range) standard deviations for a measurement at this range."""
+        return np.array([self.bearing_sigma, self.bearing_sigma, self.range_sigma + self.range_sigma_quadratic * measured_range**2])
+
+    def model(self, measured_range: float) -> gtsam.noiseModel.Diagonal:
+        return gtsam.noiseModel.Diagonal.Sigmas(self.sigmas(measured_range))
+
+
+def odometry_model(sigma_rotation: float, sigma_translation: float) -> gtsam.noiseModel.Diagonal:
+    """Noise of one keyframe-to-keyframe odometry step (rad per rotation axis, m per translation axis)."""
+    s_r = _positive("odometry rotation sigma", sigma_rotation)
+    s_t = _positive("odometry translation sigma", sigma_translation)
+    return gtsam.noiseModel.Diagonal.Sigmas(np.array([s_r, s_r, s_r, s_t, s_t, s_t]))
+
+
+def prior_model(sigma: float) -> gtsam.noiseModel.Diagonal:
+    """The first-pose prior: it fixes the map's frame to the odometry's first pose."""
+    return gtsam.noiseModel.Isotropic.Sigma(6, _positive("prior_sigma", sigma))

@@ -1,0 +1,134 @@
+"""What `slam` leaves in RUN/: trajectories, the landmark map, the run report and a picture of the map.
+
+    trajectory.tum   estimated T_world_cam at the kept keyframes (TUM, evo-readable)
+    odometry.tum     the odometry the run used, at the same keyframes (compare the two with evo)
+    landmarks.json   schema `loss-slam/landmarks` version 1 (below)
+    report.json      schema `loss-slam/slam-report` version 1: speed, stage times, memory, counts, DA quality
+    map.png          top view: trajectory, odometry and landmarks with 95 % covariance ellipses
+
+landmarks.json: {"schema", "version", "backend", "latent_dim", "frame", "landmarks": [ {"id", "position" [3, m],
+"covariance" [3x3, m^2, marginal from iSAM2], "latent" [D, unit], "observations", "first_seen" and "last_seen"
+({"keyframe", "frame_index", "timestamp"}), "frames" [frame_index of every keyframe that observed it],
+"gt_object_id" (majority object, sim only)} ]}.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from loss_slam_cli.atomic import write_bytes_atomic, write_text_atomic
+from loss_slam_cli.detections import FrameDetections
+from loss_slam_cli.slam.keyframe_loop import SlamResult
+from loss_slam_cli.trajectory import Trajectory, write_tum
+
+LANDMARKS_SCHEMA = "loss-slam/landmarks"
+REPORT_SCHEMA = "loss-slam/slam-report"
+VERSION = 1
+TRAJECTORY, ODOMETRY, LANDMARKS, REPORT, MAP_PNG = "trajectory.tum", "odometry.tum", "landmarks.json", "report.json", "map.png"
+ELLIPSE_SCALE = float(np.sqrt(5.991))  # 95 % of a 2-D Gaussian
+
+
+def _r(x: float, nd: int = 6) -> float:
+    return round(float(x), nd)
+
+
+def landmarks_document(result: SlamResult, frames: Sequence[FrameDetections], latent_dim: int) -> dict[str, Any]:
+    def seen(k: int) -> dict[str, Any]:
+        fr = frames[result.keyframe_frames[k]]
+        return {"keyframe": k, "frame_index": fr.frame_index, "timestamp": fr.timestamp}
+
+    majority: dict[int, Counter] = {}
+    for o in result.observations:
+        if o.gt_object_id is not None:
+            majority.setdefault(o.landmark, Counter())[o.gt_object_id] += 1
+    items = []
+    for lm in result.landmarks:
+        ks = lm.frames or [lm.created_at]
+        item = {
+            "id": lm.id,
+            "position": [_r(v) for v in lm.position],
+            "covariance": [[float(f"{v:.6g}") for v in row] for row in lm.covariance],
+            "latent": [_r(v, 7) for v in lm.latent],
+            "observations": lm.observations,
+            "first_seen": seen(ks[0]),
+            "last_seen": seen(ks[-1]),
+            "frames": [frames[result.keyframe_frames[k]].frame_index for k in lm.frames],
+        }
+        if lm.id in majority:
+            item["gt_object_id"] = int(majority[lm.id].most_common(1)[0][0])
+        items.append(item)
+    return {
+        "schema": LANDMARKS_SCHEMA,
+        "version": VERSION,
+        "backend": result.backend,
+        "latent_dim": int(latent_dim),
+        "frame": "world = the odometry's frame (the first keyframe's odometry pose is the prior)",
+        "landmarks": items,
+    }
+
+
+def map_figure_png(result: SlamResult, groundtruth: Trajectory | None = None, dpi: int = 110) -> bytes:
+    """Top view (the trajectory's two widest axes) of trajectory, odometry, landmarks and 95 % ellipses."""
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Ellipse
+
+    from loss_slam_cli.evaluate.plot import figure_png, top_view_axes
+
+    a, b = top_view_axes(result.trajectory)
+    fig = Figure(figsize=(7.5, 6.5))
+    ax = fig.add_subplot(1, 1, 1)
+    if groundtruth is not None and len(groundtruth):
+        ax.plot(groundtruth.positions[:, a], groundtruth.positions[:, b], color="0.6", lw=1.0, ls="--", label="ground truth")
+    ax.plot(result.odometry.positions[:, a], result.odometry.positions[:, b], color="tab:orange", lw=0.8, label="odometry")
+    ax.plot(result.trajectory.positions[:, a], result.trajectory.positions[:, b], color="tab:blue", lw=1.2, label=f"{result.backend.upper()} estimate")
+    if result.landmarks:
+        P = np.array([lm.position for lm in result.landmarks])
+        ax.scatter(P[:, a], P[:, b], s=14, color="tab:red", zorder=3, label=f"landmarks ({len(P)})")
+        for lm in result.landmarks:
+            C = lm.covariance[np.ix_([a, b], [a, b])]
+            vals, vecs = np.linalg.eigh(C)
+            vals = np.clip(vals, 0.0, None)
+            angle = float(np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1])))
+            ax.add_patch(Ellipse((lm.position[a], lm.position[b]), 2 * ELLIPSE_SCALE * np.sqrt(vals[1]),
+                                 2 * ELLIPSE_SCALE * np.sqrt(vals[0]), angle=angle, fill=False, color="tab:red", lw=0.7))
+    names = "xyz"
+    ax.set_xlabel(f"{names[a]} [m]")
+    ax.set_ylabel(f"{names[b]} [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, lw=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("map (top view, landmark ellipses: 95 %)")
+    fig.tight_layout()
+    return figure_png(fig, dpi=dpi)
+
+
+def write_outputs(
+    run_dir: str | Path,
+    result: SlamResult,
+    frames: Sequence[FrameDetections],
+    latent_dim: int,
+    header: str,
+    groundtruth: Trajectory | None = None,
+    map_png: bool = True,
+) -> dict[str, Path]:
+    """Write the trajectories, the map and (optionally) its PNG; returns their paths (report.json comes last)."""
+    run = Path(run_dir)
+    paths = {"trajectory": run / TRAJECTORY, "odometry": run / ODOMETRY, "landmarks": run / LANDMARKS}
+    write_tum(paths["trajectory"], result.trajectory, header=header)
+    write_tum(paths["odometry"], result.odometry, header=f"{header}\nodometry used by the run, at the same keyframes")
+    write_text_atomic(paths["landmarks"], json.dumps(landmarks_document(result, frames, latent_dim), indent=1) + "\n")
+    if map_png:
+        paths["map"] = run / MAP_PNG
+        write_bytes_atomic(paths["map"], map_figure_png(result, groundtruth))
+    return paths
+
+
+def write_report(run_dir: str | Path, report: dict[str, Any]) -> Path:
+    path = Path(run_dir) / REPORT
+    write_text_atomic(path, json.dumps({"schema": REPORT_SCHEMA, "version": VERSION, **report}, indent=2) + "\n")
+    return path

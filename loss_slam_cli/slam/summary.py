@@ -1,0 +1,49 @@
+"""The rich table `slam` prints at the end of a run (everything in it is also in report.json)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rich.table import Table
+
+
+def summary_table(report: dict[str, Any], paths: dict[str, Path]) -> Table:
+    title = f"slam: {report['backend'].upper()}{' geometric-only' if report['geometric_only'] else ''}, odometry {report['odometry']}"
+    table = Table(title=title, show_header=False)
+    kf = report["keyframes"]
+    skipped = f", {kf['skipped_no_odometry']} skipped (no odometry)" if kf["skipped_no_odometry"] else ""
+    table.add_row("keyframes", f"{kf['used']} of {kf['total']}{skipped}")
+    per = report["per_keyframe_ms"]
+    rate = report["keyframes_per_second"]
+    table.add_row(
+        "speed",
+        f"{rate:.0f} keyframes/s, median {per['median']:.2f} ms/keyframe, last 10 % / first 10 %: "
+        f"{per['last_over_first']:.2f}x" if rate and per["last_over_first"] else "-",
+    )
+    table.add_row("peak memory", f"{report['peak_rss_mb']:.0f} MB")
+    a = report["associations"]
+    table.add_row("landmarks", str(report["landmarks"]))
+    table.add_row(
+        "detections",
+        f"{a['detections']}: {a['new_landmark']} new landmarks, {a['single_hypothesis']} single hypothesis, {a['mixture']} mixtures",
+    )
+    table.add_row("gates", f"{a['in_radius']} in radius, {a['rejected_latent']} rejected by latent, {a['rejected_mahalanobis']} by Mahalanobis")
+    q = report.get("da_quality")
+    if q:
+        table.add_row(
+            "DA vs ground truth",
+            f"precision {q['precision']:.3f}, recall {q['recall']:.3f}, duplicates/object {q['duplicate_landmarks_per_object']:.2f}, "
+            f"merged/landmark {q['merged_objects_per_landmark']:.2f} ({q['objects']} objects)",
+        )
+    ape = report.get("ape_vs_groundtruth")
+    if ape:
+        e, o = ape["estimate"], ape["odometry"]
+        table.add_row(
+            "APE RMSE",
+            f"estimate {e['unaligned_rmse_m']:.3f} m (SE3-aligned {e['se3_rmse_m']:.3f}), "
+            f"odometry {o['unaligned_rmse_m']:.3f} m (SE3-aligned {o['se3_rmse_m']:.3f})",
+        )
+    for name, path in paths.items():
+        table.add_row(name, str(path))
+    return table
