@@ -123,6 +123,8 @@ def register(app: typer.Typer) -> None:
         report = segment_run(run, dataset, dataset_cfg, cfg, overlays_dir=overlays, progress=progress, out=out)
 
         table = Table(title=f"segment ({report.mode}, preset {cfg.preset})", show_header=False)
+        table.add_column(style="bold")
+        table.add_column(overflow="fold")
         table.add_row("frames", f"{report.frames} ({report.computed} computed, {report.reused} from the cache)")
         table.add_row("objects", f"{report.objects} ({report.objects / max(report.frames, 1):.2f} per frame)")
         dropped = f"{report.dropped_no_depth} without valid depth"

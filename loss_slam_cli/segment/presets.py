@@ -1,4 +1,4 @@
-"""Named parameter sets for `segment`: `paper` (the authors' values) and `fast`.
+"""Named parameter sets for `segment` (`paper`, `fast`) and the checks of a [segment] configuration.
 
 A preset only changes the parameters a user left at their paper value, so an explicit setting (config
 file or flag) always wins, except one that repeats the paper value itself. Why `fast` exists and what it
@@ -12,6 +12,7 @@ from typing import Any
 
 from loss_slam_cli.config import SegmentConfig
 from loss_slam_cli.errors import UsageError
+from loss_slam_cli.segment.cluster import ELBOW_PICKS
 
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
@@ -20,9 +21,26 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 def apply_preset(cfg: SegmentConfig) -> SegmentConfig:
-    """The configuration with its preset's values filled in where the paper value is still set."""
+    """The configuration with its preset's values filled in where the paper value is still set, checked."""
     if cfg.preset not in PRESETS:
         raise UsageError(f"unknown segment preset '{cfg.preset}' (known: {', '.join(PRESETS)})")
     paper = SegmentConfig()
     updates = {k: v for k, v in PRESETS[cfg.preset].items() if getattr(cfg, k) == getattr(paper, k)}
-    return dataclasses.replace(cfg, **updates)
+    cfg = dataclasses.replace(cfg, **updates)
+    check(cfg)
+    return cfg
+
+
+def check(cfg: SegmentConfig) -> None:
+    """UsageError naming the first option out of its range."""
+    if cfg.elbow_pick not in ELBOW_PICKS:
+        raise UsageError(f"--elbow-pick {cfg.elbow_pick}: must be one of {', '.join(ELBOW_PICKS)}")
+    at_least = {"k_max": 1, "train_every": 1, "niter": 1, "nredo": 1, "threads": 1, "erosion_kernel": 1,
+                "grabcut_iterations": 0, "grabcut_roi_margin": 0, "min_area": 0, "num_classes": 0}
+    for name, low in at_least.items():
+        if getattr(cfg, name) < low:
+            raise UsageError(f"--{name.replace('_', '-')} {getattr(cfg, name)}: must be >= {low}")
+    if not 0.0 < cfg.elbow_ratio <= 1.0:
+        raise UsageError(f"--elbow-ratio {cfg.elbow_ratio}: must be in (0, 1]")
+    if cfg.max_time_diff < 0:
+        raise UsageError(f"--max-time-diff {cfg.max_time_diff}: must be >= 0")

@@ -22,7 +22,7 @@ import time
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Protocol
+from typing import TYPE_CHECKING, Any, Callable, Protocol
 
 import numpy as np
 
@@ -35,6 +35,9 @@ from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.segment.presets import apply_preset
 from loss_slam_cli.segment.resample import resize_nearest
+
+if TYPE_CHECKING:
+    from loss_slam_cli.segment.closed_set import ExternalDetections
 
 CACHE_VERSION = 1
 OPEN_SET_OUTPUT = "detections.jsonl"
@@ -107,16 +110,20 @@ def segment_run(
     dataset_cfg = dataset_cfg or DatasetConfig()
     store = FeatureStore(run_dir)
     closed = bool(cfg.external_detections)
+    if closed:
+        from loss_slam_cli.segment.closed_set import read_external_detections
+
+        external = read_external_detections(cfg.external_detections, cfg.num_classes)
     manifest = store.read_manifest() if (not closed or store.exists()) else None
     path, dataset_cfg = _resolve_dataset(run_dir, manifest, dataset_path, dataset_cfg)
     if sequence is None:
         from loss_slam_cli.datasets import open_sequence
 
         sequence = open_sequence(path, dataset_cfg)
-    dataset_id = {"path": str(Path(path).resolve()), "format": dataset_cfg.format}
+    dataset_id = {"path": str(Path(path).resolve()), "format": getattr(sequence, "format", "") or dataset_cfg.format}
     overlays = None if overlays_dir is None else Path(overlays_dir)
     if closed:
-        return _closed_set(run_dir, manifest, sequence, dataset_id, cfg, overlays, progress, out)
+        return _closed_set(run_dir, manifest, external, sequence, dataset_id, cfg, overlays, progress, out)
     return _open_set(run_dir, store, manifest, sequence, dataset_id, cfg, overlays, progress, out)
 
 
@@ -306,13 +313,12 @@ def _open_set(
 
 
 def _closed_set(
-    run_dir: Path, manifest: dict[str, Any] | None, sequence: FrameSource, dataset_id: dict[str, str],
-    cfg: SegmentConfig, overlays: Path | None, progress: bool, out,
+    run_dir: Path, manifest: dict[str, Any] | None, ext: "ExternalDetections", sequence: FrameSource,
+    dataset_id: dict[str, str], cfg: SegmentConfig, overlays: Path | None, progress: bool, out,
 ) -> SegmentReport:
-    from loss_slam_cli.segment.closed_set import closed_set_frame, match_frames, read_external_detections
+    from loss_slam_cli.segment.closed_set import closed_set_frame, match_frames
     from loss_slam_cli.segment.overlays import closed_set_overlay, write_png
 
-    ext = read_external_detections(cfg.external_detections, cfg.num_classes)
     by_frame = match_frames(ext, sequence.timestamps, cfg.max_time_diff)
     indices = [int(i) for i in manifest["frames"]] if manifest and "frames" in manifest else sorted(by_frame)
     params = {k: getattr(cfg, k) for k in _CLOSED_SET_KEYS}
