@@ -131,12 +131,71 @@ class EvalConfig:
 
 
 @dataclass
+class TrainConfig:
+    """`train-encoder`: DINO self-distillation of a small ViT (defaults sized for a CPU; see docs/encoders.md)."""
+
+    embed_dim: int = 192
+    depth: int = 4
+    num_heads: int = 3
+    patch_size: int = 8
+    mlp_ratio: float = 4.0
+    out_dim: int = 2048  # K, the number of prototypes
+    head_hidden_dim: int = 1024
+    head_bottleneck_dim: int = 256
+    head_batchnorm: bool = False
+    norm_last_layer: bool = True
+    global_size: int = 64
+    local_size: int = 32
+    n_local: int = 6
+    global_scale: list[float] = field(default_factory=lambda: [0.4, 1.0])
+    local_scale: list[float] = field(default_factory=lambda: [0.05, 0.4])
+    batch_size: int = 64
+    steps: int = 3000
+    warmup_steps: int = 200
+    lr: float = 5e-4
+    min_lr: float = 1e-6
+    weight_decay: float = 0.04
+    weight_decay_end: float = 0.4
+    teacher_momentum: float = 0.996  # cosine schedule to 1
+    teacher_temp: float = 0.04
+    warmup_teacher_temp: float = 0.04
+    warmup_teacher_temp_steps: int = 0
+    student_temp: float = 0.1
+    center_momentum: float = 0.9
+    clip_grad: float = 3.0
+    freeze_last_layer_steps: int = 100
+    image_side: int = 160  # training images are resized so their smaller side is this
+    max_frames_per_source: int = 400
+    seed: int = 0
+    checkpoint_every: int = 50
+
+
+@dataclass
+class SimConfig:
+    """`loss-slam sim`: the synthetic RGB-D world (docs/sim.md)."""
+
+    seed: int = 0
+    frames: int = 900  # keyframes (5 Hz) over all loops
+    loops: int = 3
+    width: int = 320
+    height: int = 240
+    objects: int = 20
+    format: str = "tum"  # tum | rosbag1 | rosbag2 | mcap
+    odom_noise: float = 1.0  # odometry.txt: std 0.001 x odom_noise per axis on each keyframe step
+    camera_height: float = 0.7  # m
+    image_noise: float = 2.0  # std of the RGB noise, 8-bit levels
+    max_range: float = 6.0  # m; depth farther than this is a hole
+
+
+@dataclass
 class Config:
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     extract: ExtractConfig = field(default_factory=ExtractConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     slam: SlamConfig = field(default_factory=SlamConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
 
 
 T = TypeVar("T")

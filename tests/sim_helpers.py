@@ -7,7 +7,7 @@ from loss_slam_cli.sim.render import RenderParams
 from loss_slam_cli.sim.world import Appearance, SimObject, World
 
 NOISE_FREE = RenderParams(rgb_noise=0.0, depth_noise=(0.0, 0.0, 0.4), dropout=0.0, edge_dropout=0.0,
-                          grazing_angle=90.0, max_range=20.0, min_range=0.0)
+                          grazing_angle=90.0, max_range=20.0, min_range=0.0, disparity_step=0.0)
 
 
 def one_object_world(obj: SimObject | None, pattern: str = "checker") -> World:

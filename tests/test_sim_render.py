@@ -110,13 +110,20 @@ def test_back_projected_depth_lands_on_the_object_surface(seed):
 
 def test_depth_noise_follows_the_kinect_model_and_is_quantised():
     world = one_object_world(None)
-    params = RenderParams(dropout=0.0, edge_dropout=0.0)
+    params = RenderParams(dropout=0.0, edge_dropout=0.0, disparity_step=0.0)
     T = look(2.0, 0.0, 1.3)  # 2 m from the east wall
     depths = np.stack([render(world, T, K, W, H, np.random.default_rng(i), params)[1] for i in range(4)])
     centre = depths[:, H // 2 - 10:H // 2 + 10, W // 2 - 10:W // 2 + 10]
     sigma = 0.0012 + 0.0019 * (2.0 - 0.4) ** 2
     assert np.nanstd(centre - 2.0) == pytest.approx(sigma, rel=0.1)
     assert abs(np.nanmean(centre) - 2.0) < 3 * sigma / math.sqrt(centre.size)
+    # with the disparity steps (the default): depth sits on the grid b f / (k / 8) and the spread grows a little
+    stepped = render(world, T, K, W, H, np.random.default_rng(0), RenderParams(dropout=0.0, edge_dropout=0.0))[1]
+    patch = stepped[H // 2 - 20:H // 2 + 20, W // 2 - 20:W // 2 + 20].astype(np.float64)
+    k = 43.5 / patch / 0.125
+    assert np.all(np.abs(k - np.round(k)) < 0.01)
+    step = 2.0**2 * 0.125 / 43.5
+    assert np.std(patch - 2.0) == pytest.approx(math.hypot(sigma, step / math.sqrt(12)), rel=0.15)
     k = depths[np.isfinite(depths)].astype(np.float64) * 5000
     assert np.all(np.abs(k - np.round(k)) < 1e-3)
     # exactly what a TUM 16-bit PNG reads back as

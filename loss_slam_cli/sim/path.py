@@ -44,8 +44,11 @@ def loop_trajectory(
     axes: tuple[float, float] = (2.4, 1.6),
     height: float = 0.7,
     rate: float = 5.0,
+    weave_phase: float = 0.0,
 ) -> Trajectory:
-    """n_frames keyframe poses spread evenly (by arc length) over `loops` laps of the weaving ellipse."""
+    """n_frames keyframe poses spread evenly (by arc length) over `loops` laps of the weaving ellipse.
+
+    weave_phase (rad) shifts the sideways weave: each world seed drives its own variant of the loops."""
     if n_frames < 2:
         raise ValueError("a trajectory needs at least 2 frames")
     if loops < 1:
@@ -57,7 +60,7 @@ def loop_trajectory(
     # outward normal of the ellipse, for the weave
     nx, ny = b * np.cos(th), a * np.sin(th)
     norm = np.hypot(nx, ny)
-    weave = WEAVE_AMPLITUDE * np.sin(th * WEAVE_CYCLES_PER_LOOP)
+    weave = WEAVE_AMPLITUDE * np.sin(th * WEAVE_CYCLES_PER_LOOP + weave_phase)
     px, py = ex + weave * nx / norm, ey + weave * ny / norm
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(px), np.diff(py)))])
     # keyframes at equal arc-length steps, the last one a step short of the start (the next lap would begin there)

@@ -6,9 +6,10 @@ parameter of a hit *is* its depth z. Each object is tested only against the rays
 its bounding sphere, and the nearest hit wins. Then, per pixel: the surface normal, the albedo of the
 procedural texture (object frame for objects, world frame for the room), Lambertian shading from one
 fixed directional light plus ambient, 8-bit image noise; depth gets the Kinect noise model
-sigma(z) = a + b (z - z0)^2, holes (random dropout, object outlines, grazing angles, outside
-[min_range, max_range]) and is quantised to multiples of 1/depth_scale m, so that TUM 16-bit PNGs
-(depth_scale 5000) and 32-bit float bag images hold it exactly.
+sigma(z) = a + b (z - z0)^2, then the steps of a disparity sensor (depth = b f / d, d in 1/8 px), holes
+(random dropout, object outlines, grazing angles, outside [min_range, max_range]), and is finally
+quantised to multiples of 1/depth_scale m, so that TUM 16-bit PNGs (depth_scale 5000) and 32-bit float
+bag images hold it exactly.
 """
 
 from __future__ import annotations
@@ -34,6 +35,10 @@ class RenderParams:
     grazing_angle: float = 80.0  # degrees between the ray and the normal beyond which depth is a hole
     dropout: float = 0.01  # probability of a random depth hole
     edge_dropout: float = 0.5  # probability of a hole on an object's outline
+    # a structured-light sensor measures disparity in steps of disparity_step px; depth = baseline_focal / disparity
+    # (Kinect: 7.5 cm x 580 px, 1/8 px), so depth comes in steps of ~z^2 / 350 m. 0 = no disparity steps.
+    disparity_step: float = 0.125
+    baseline_focal: float = 43.5  # m px
     depth_scale: float = 5000.0  # depth is a multiple of 1 / depth_scale m
 
 
@@ -42,8 +47,8 @@ DEFAULT_PARAMS = RenderParams()
 
 def quantise_depth(z: np.ndarray, depth_scale: float = 5000.0) -> np.ndarray:
     """Round metres to multiples of 1/depth_scale; float32, exactly what uint16 / depth_scale reads back as."""
-    k = np.round(np.asarray(z, dtype=np.float64) * depth_scale)
-    return (k / depth_scale).astype(np.float32)
+    k = np.round(np.asarray(z, dtype=np.float64) * depth_scale).astype(np.float32)  # exact: k < 2^24
+    return k / np.float32(depth_scale)  # float32 division, as the readers divide
 
 
 @lru_cache(maxsize=8)
@@ -330,6 +335,11 @@ def render(
     hole |= cos_inc < math.cos(math.radians(params.grazing_angle))
     hole |= rng.random((height, width), dtype=np.float32) < params.dropout
     hole |= _outline(hits.owner) & (rng.random((height, width), dtype=np.float32) < params.edge_dropout)
+    if params.disparity_step > 0:
+        step = np.float32(params.disparity_step)
+        bf = np.float32(params.baseline_focal)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            noisy = bf / (np.maximum(np.rint(bf / noisy / step), 1) * step)
     depth = quantise_depth(noisy, params.depth_scale)
     depth[hole] = np.nan
     return rgb, depth, hits.owner

@@ -1,0 +1,94 @@
+"""Benchmark: sim rendering speed (frames/s) at 320x240 and 640x480, and full `generate` throughput.
+
+    python bench/sim.py            # writes bench/results/sim.json
+
+Each figure is the median over several repeats of rendering the same keyframes of a 20-object world
+(the machine is shared: medians, and both resolutions measured in the same run).
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from loss_slam_cli.atomic import write_text_atomic
+from loss_slam_cli.config import SimConfig
+from loss_slam_cli.sim.path import loop_trajectory
+from loss_slam_cli.sim.render import default_intrinsics, render
+from loss_slam_cli.sim.world import make_world
+
+RESOLUTIONS = [(320, 240), (640, 480)]
+FRAMES = 60
+REPEATS = 5
+
+
+def machine() -> dict:
+    info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "python": sys.version.split()[0], "cpu_count": os.cpu_count(), "numpy": np.__version__,
+            "date": datetime.datetime.now().isoformat(timespec="seconds")}
+    try:
+        import torch
+
+        info["torch_threads"] = torch.get_num_threads()
+    except ImportError:
+        info["torch_threads"] = None
+    if hasattr(os, "sched_getaffinity"):
+        info["cpus_usable"] = len(os.sched_getaffinity(0))
+    return info
+
+
+def render_fps(width: int, height: int) -> dict:
+    world = make_world(0, 20)
+    poses = loop_trajectory(FRAMES, 1, axes=world.loop).poses()
+    K = default_intrinsics(width, height)
+    rates = []
+    for r in range(REPEATS):
+        rng = np.random.default_rng(r)
+        t0 = time.perf_counter()
+        for T in poses:
+            render(world, T, K, width, height, rng)
+        rates.append(FRAMES / (time.perf_counter() - t0))
+    return {"frames_per_repeat": FRAMES, "repeats": REPEATS, "fps_median": round(statistics.median(rates), 2),
+            "fps_all": [round(x, 2) for x in rates]}
+
+
+def generate_fps(fmt: str, frames: int = 60) -> dict:
+    from loss_slam_cli.sim.generate import generate
+
+    cfg = SimConfig(seed=0, frames=frames, format=fmt)
+    rates = []
+    for _ in range(3):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            generate(Path(tmp) / "w", cfg)
+            rates.append(frames / (time.perf_counter() - t0))
+    return {"frames": frames, "width": cfg.width, "height": cfg.height, "fps_median": round(statistics.median(rates), 2)}
+
+
+def main() -> None:
+    result = {"machine": machine(), "render": {}, "generate": {}}
+    for w, h in RESOLUTIONS:
+        result["render"][f"{w}x{h}"] = render_fps(w, h)
+        print(f"render {w}x{h}: {result['render'][f'{w}x{h}']['fps_median']} frames/s (median)")
+    try:
+        for fmt in ("tum", "rosbag1", "rosbag2", "mcap"):
+            result["generate"][fmt] = generate_fps(fmt)
+            print(f"generate {fmt} 320x240: {result['generate'][fmt]['fps_median']} frames/s (render + write + oracle)")
+    except ImportError as exc:  # datasets.write not there yet
+        result["generate"] = {"skipped": str(exc)}
+    out = Path(__file__).parent / "results" / "sim.json"
+    write_text_atomic(out, json.dumps(result, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
