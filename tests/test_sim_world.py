@@ -101,3 +101,13 @@ def test_bad_requests_are_usage_errors():
         make_world(0, 60, room=(4.0, 3.0, 2.5), loop=(1.0, 0.6))
     with pytest.raises(InputError):
         World.from_json({"schema": "something else"})
+
+
+@pytest.mark.parametrize("seed,n", CASES)
+def test_every_object_is_in_the_forward_cameras_view_from_part_of_the_loop(seed, n):
+    from loss_slam_cli.sim.world import MIN_VIEW_FRACTION, view_fraction
+
+    w = make_world(seed, n)
+    for o in w.objects:
+        assert view_fraction(o.center, w.loop) >= MIN_VIEW_FRACTION
+    assert view_fraction(np.zeros(2), w.loop) == 0.0  # the room's centre is always to the side

@@ -10,7 +10,8 @@ attached to the object whatever the camera does.
 present on purpose, and records them:
 - `repeated_pairs`: two objects with the same appearance, at least `repeat_min_distance` apart;
 - `close_pairs`: two objects with different appearances whose footprints are only a few cm apart.
-Objects stay clear of the robot's loop (see `path.py`) and of each other.
+Objects stay clear of the robot's loop (see `path.py`) and of each other, and each stands where the
+robot's forward-looking camera has it in view from a good part of the loop.
 """
 
 from __future__ import annotations
@@ -345,6 +346,11 @@ WALL_MARGIN = 0.1
 OBJECT_GAP = 0.25  # m between footprints of unrelated objects
 CLOSE_GAP = (0.04, 0.12)  # m between the footprints of a close pair
 REPEAT_MIN_DISTANCE = 3.0  # m between the centres of a repeated pair
+# an object must be in the forward camera's view (within VIEW_HALF_ANGLE of the heading, VIEW_RANGE away)
+# from at least MIN_VIEW_FRACTION of the loop, so that every object is seen
+VIEW_HALF_ANGLE = math.radians(24.0)  # the camera's half field of view is ~31 deg; keep a margin
+VIEW_RANGE = (0.8, 5.0)
+MIN_VIEW_FRACTION = 0.06
 
 
 def _ellipse_distance(p: np.ndarray, a: float, b: float) -> float:
@@ -352,6 +358,24 @@ def _ellipse_distance(p: np.ndarray, a: float, b: float) -> float:
     th = np.linspace(0.0, 2 * math.pi, 2048, endpoint=False)
     pts = np.stack([a * np.cos(th), b * np.sin(th)], axis=1)
     return float(np.min(np.linalg.norm(pts - p[:2], axis=1)))
+
+
+def _loop_samples(a: float, b: float, n: int = 360) -> tuple[np.ndarray, np.ndarray]:
+    """Points on the loop and the unit direction of travel there (counter-clockwise)."""
+    th = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    pts = np.stack([a * np.cos(th), b * np.sin(th)], axis=1)
+    tangent = np.stack([-a * np.sin(th), b * np.cos(th)], axis=1)
+    return pts, tangent / np.linalg.norm(tangent, axis=1, keepdims=True)
+
+
+def view_fraction(xy: np.ndarray, loop: tuple[float, float]) -> float:
+    """Share of the loop from which a forward-looking camera has the point xy in view (no occlusion)."""
+    pts, fwd = _loop_samples(*loop)
+    rel = xy[:2] - pts
+    dist = np.linalg.norm(rel, axis=1)
+    cos_bearing = np.einsum("ij,ij->i", rel, fwd) / np.maximum(dist, 1e-9)
+    seen = (cos_bearing > math.cos(VIEW_HALF_ANGLE)) & (dist > VIEW_RANGE[0]) & (dist < VIEW_RANGE[1])
+    return float(seen.mean())
 
 
 def _random_shape(rng: np.random.Generator) -> tuple[str, np.ndarray]:
@@ -377,6 +401,8 @@ class _Placer:
         if abs(xy[0]) + r > lx or abs(xy[1]) + r > ly:
             return False
         if _ellipse_distance(xy, *self.loop) < r + PATH_CLEARANCE:
+            return False
+        if view_fraction(xy, self.loop) < MIN_VIEW_FRACTION:
             return False
         for k, (q, rq) in enumerate(self.placed):
             if k != ignore and np.linalg.norm(xy - q) < r + rq + OBJECT_GAP:
