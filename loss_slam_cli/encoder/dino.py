@@ -32,6 +32,7 @@ from loss_slam_cli.encoder.weights import (
     load_into,
     read_checkpoint,
     resolve_official,
+    vit_for_loading,
 )
 from loss_slam_cli.errors import InputError, UsageError
 
@@ -227,7 +228,7 @@ def _saliency(cls_attention: np.ndarray, heads: Sequence[int], grid: tuple[int, 
 def _official_factory(name: str):
     def build(cfg: ExtractConfig) -> ViTDenseEncoder:
         checkpoint = resolve_official(name, cfg.weights or None, cfg.download)
-        model = VisionTransformer.from_arch(OFFICIAL_MODELS[name].arch)
+        model = vit_for_loading(OFFICIAL_MODELS[name].arch)
         load_into(model, checkpoint, name)
         return ViTDenseEncoder(name, model, DenseSettings.from_config(cfg, model), checkpoint)
 
@@ -251,7 +252,7 @@ def _custom_arch(checkpoint: Checkpoint):
 
 def _build_custom(cfg: ExtractConfig) -> ViTDenseEncoder:
     checkpoint = _custom_checkpoint(cfg)
-    model = VisionTransformer.from_arch(_custom_arch(checkpoint))
+    model = vit_for_loading(_custom_arch(checkpoint))
     load_into(model, checkpoint, "the ViT its shapes describe")
     return ViTDenseEncoder("vit", model, DenseSettings.from_config(cfg, model), checkpoint)
 

@@ -95,7 +95,8 @@ class Attention(nn.Module):
         """Softmax attention of the CLS token over all tokens: (B, heads, T). Only the CLS row is computed."""
         # In float32 even under autocast: bfloat16 logits of magnitude ~10 would be off by ~0.1 before the softmax.
         with torch.autocast(q.device.type, enabled=False):
-            logits = (q[:, :, :1].float() @ k.float().transpose(-2, -1)) * self.scale
+            dtype = torch.promote_types(q.dtype, torch.float32)
+            logits = (q[:, :, :1].to(dtype) @ k.to(dtype).transpose(-2, -1)) * self.scale
             return logits.softmax(dim=-1)[:, :, 0]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -145,7 +145,7 @@ def load_into(model: VisionTransformer, checkpoint: Checkpoint, what: str) -> No
     expected = model.state_dict()
     pos = state.get("pos_embed")
     if pos is not None and pos.ndim == 3 and pos.shape[2] == model.embed_dim and _is_square(pos.shape[1] - 1):
-        model.pos_embed = torch.nn.Parameter(torch.zeros_like(pos, dtype=model.pos_embed.dtype))
+        model.pos_embed = torch.nn.Parameter(torch.zeros_like(pos, dtype=model.pos_embed.dtype, device=model.pos_embed.device))
         expected = model.state_dict()
     missing = [k for k in expected if k not in state]
     unexpected = [k for k in state if k not in expected]
@@ -164,7 +164,14 @@ def load_into(model: VisionTransformer, checkpoint: Checkpoint, what: str) -> No
     if problems:
         held = _describe_held(state)
         raise InputError(checkpoint.path, f"does not fit {what}{held}: " + "; ".join(problems))
-    model.load_state_dict({k: v.float() for k, v in state.items()})
+    model.load_state_dict({k: v.float() for k, v in state.items()}, assign=True)
+
+
+def vit_for_loading(arch: ViTArch) -> VisionTransformer:
+    """A ViT without initialised weights (built on the meta device: no time spent on random init), to be
+    filled by `load_into`, which checks that the checkpoint supplies every tensor."""
+    with torch.device("meta"):
+        return VisionTransformer.from_arch(arch)
 
 
 def _describe_held(state: Mapping[str, torch.Tensor]) -> str:
