@@ -52,12 +52,14 @@ def _draw_top_view(ax, reference: Trajectory, result: EvaluationResult, axes: tu
     ax.legend(loc="best", fontsize=7)
 
 
-def _draw_over_time(ax, metric: MetricResult, t0: float) -> None:
-    ax.plot(metric.timestamps - t0, metric.errors, color="tab:gray", lw=1.0)
+def _draw_over_time(ax, metric: MetricResult, reference_stamps: np.ndarray, t0: float) -> None:
+    # on the reference's clock (the estimate's may be offset); an RPE value sits at the later pose of its pair
+    stamps = reference_stamps if metric.pairs is None else reference_stamps[metric.pairs[:, 1]]
+    ax.plot(stamps - t0, metric.errors, color="tab:gray", lw=1.0)
     stats = metric.statistics
     for name, value, style in (("rmse", stats.rmse, "-"), ("median", stats.median, ":"), ("mean", stats.mean, "--")):
         ax.axhline(value, color="tab:red" if name == "rmse" else "tab:blue", ls=style, lw=1.0, label=f"{name} {value:.4g}")
-    ax.set_xlabel("t - t0 [s]")
+    ax.set_xlabel("time since the ground truth's first pose [s]")
     ax.set_ylabel(_metric_label(metric))
     ax.set_ylim(bottom=0)
     ax.legend(loc="upper right", fontsize=7)
@@ -74,10 +76,10 @@ def evaluation_figure(reference: Trajectory, results: list[tuple[str, Evaluation
     for row, (name, result) in enumerate(results):
         _draw_top_view(grid[row, 0], reference, result, axes, fig)
         grid[row, 0].set_title(f"{name}\n{len(result.association)} matched poses, alignment: {result.alignment.method}", fontsize=9)
-        t0 = result.association.estimate.timestamps[0]
+        t0 = reference.timestamps[0]  # one time axis for every estimate
         metrics = [m for m in (result.ape, result.rpe) if m is not None]
         for col, metric in enumerate(metrics, start=1):
-            _draw_over_time(grid[row, col], metric, t0)
+            _draw_over_time(grid[row, col], metric, result.association.reference.timestamps, t0)
         for col in range(1 + len(metrics), columns):
             grid[row, col].set_axis_off()
     return fig

@@ -13,8 +13,8 @@ def _title(metric: MetricResult, options: EvalOptions) -> str:
     title = f"{metric.metric} w.r.t. {metric.pose_relation.value.replace('_', ' ')}{unit}"
     if metric.metric == "RPE":
         pairs = "all pairs" if options.all_pairs else "consecutive pairs"
-        title += f", delta {options.delta:g} {options.delta_unit.name.lower()}, {pairs}"
-    return title + f", alignment: {options.alignment_label}"
+        title += f", delta = {options.delta:g} ({options.delta_unit.name.lower()}), {pairs}"
+    return title
 
 
 def _alignment_cell(result: EvaluationResult) -> str:
@@ -38,7 +38,8 @@ def metric_table(
     present = [(name, n, r, getattr(r, which)) for name, n, r in rows if getattr(r, which) is not None]
     if not present:
         return None
-    table = Table(title=_title(present[0][3], options), title_justify="left")
+    title = _title(present[0][3], options)
+    table = Table(title=title, title_justify="left", min_width=len(title))
     table.add_column("", style="bold")
     for name, *_ in present:
         table.add_column(name, justify="right", overflow="fold")
