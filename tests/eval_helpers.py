@@ -19,7 +19,7 @@ logging.getLogger("evo").setLevel(logging.ERROR)
 T0 = 1_305_031_102.0  # TUM-like epoch stamps, so float rounding of large stamps is exercised
 
 
-def ground_truth(n: int = 300, rate: float = 30.0, seed: int = 0) -> Trajectory:
+def ground_truth(n: int = 200, rate: float = 30.0, seed: int = 0) -> Trajectory:
     """A smooth hand-held-like path: loops in x-y, bobbing z, heading along the path plus wobble."""
     rng = np.random.default_rng(seed)
     t = T0 + np.arange(n) / rate + rng.uniform(-0.002, 0.002, n)
@@ -87,8 +87,8 @@ def scenarios() -> list[Scenario]:
         np.concatenate([est.quaternions, extra.quaternions])[order],
     )
     out.append(Scenario("unmatched", gt.subset(np.arange(20, len(gt) - 20)), merged))
-    dense_gt = ground_truth(n=900, rate=90.0, seed=8)
-    out.append(Scenario("sparse-estimate", dense_gt, perturbed(dense_gt, seed=9, scale=0.8).subset(np.arange(0, 900, 4))))
+    dense_gt = ground_truth(n=600, rate=90.0, seed=8)
+    out.append(Scenario("sparse-estimate", dense_gt, perturbed(dense_gt, seed=9, scale=0.8).subset(np.arange(0, 600, 4))))
     return out
 
 

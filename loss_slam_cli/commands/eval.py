@@ -11,6 +11,7 @@ _ALIGN = "Alignment"
 _SYNC = "Time association"
 _RPE = "Relative pose error"
 _OUT = "Outputs"
+_DATASET = "Ground truth from a dataset"
 
 
 def register(app: typer.Typer) -> None:
@@ -37,8 +38,8 @@ def register(app: typer.Typer) -> None:
         pairs_from_reference: Optional[bool] = typer.Option(None, "--pairs-from-reference/--pairs-from-estimate", help="Choose RPE pairs on the ground truth.", rich_help_panel=_RPE),
         json_path: Optional[Path] = typer.Option(None, "--json", help="Write the statistics and alignments to this JSON file.", rich_help_panel=_OUT),
         plot_path: Optional[Path] = typer.Option(None, "--plot", help="Write a PNG: trajectory coloured by APE over the ground truth, errors over time.", rich_help_panel=_OUT),
-        dataset_format: Optional[str] = typer.Option(None, "--format", help="Reader of a dataset given as GT (default: guessed).", rich_help_panel=_OUT),
-        groundtruth_topic: Optional[str] = typer.Option(None, "--groundtruth-topic", help="Ground-truth topic of a bag given as GT.", rich_help_panel=_OUT),
+        dataset_format: Optional[str] = typer.Option(None, "--format", help="Reader of a dataset given as GT (default: guessed).", rich_help_panel=_DATASET),
+        groundtruth_topic: Optional[str] = typer.Option(None, "--groundtruth-topic", help="Ground-truth topic of a bag given as GT.", rich_help_panel=_DATASET),
     ) -> None:
         """Score trajectories against ground truth: absolute (and relative) pose error, numerically as evo.
 

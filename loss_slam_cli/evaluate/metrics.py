@@ -78,13 +78,24 @@ class DeltaUnit(str, Enum):
     RADIANS = "r"
 
 
+_DELTA_UNIT_NAMES = {
+    "frames": DeltaUnit.FRAMES,
+    "metres": DeltaUnit.METRES,
+    "meters": DeltaUnit.METRES,
+    "degrees": DeltaUnit.DEGREES,
+    "radians": DeltaUnit.RADIANS,
+}
+
+
 def parse_delta_unit(name: str) -> DeltaUnit:
-    """f | m | d | r (also frames, metres / meters, degrees, radians)."""
+    """f | m | d | r, or frames, metres (meters), degrees, radians."""
     key = name.strip().lower()
-    for unit in DeltaUnit:
-        if key in (unit.value, unit.name.lower(), unit.name.lower()[:3]) or (unit is DeltaUnit.METRES and key == "meters"):
-            return unit
-    raise UsageError(f"unknown delta unit '{name}' (choose from f, m, d, r)")
+    if key in _DELTA_UNIT_NAMES:
+        return _DELTA_UNIT_NAMES[key]
+    try:
+        return DeltaUnit(key)
+    except ValueError:
+        raise UsageError(f"unknown delta unit '{name}' (choose from f, m, d, r)") from None
 
 
 def rotation_angles(rotations: np.ndarray) -> np.ndarray:
@@ -195,7 +206,6 @@ def _pairs_by_path(positions: np.ndarray, delta: float, tol: float, all_pairs: b
 
 
 def _pairs_by_angle(rotations: np.ndarray, delta: float, tol: float, all_pairs: bool) -> np.ndarray:
-    n = len(rotations)
     if not all_pairs:
         steps = rotation_angles(np.swapaxes(rotations[:-1], 1, 2) @ rotations[1:])
         pairs = []
@@ -206,11 +216,39 @@ def _pairs_by_angle(rotations: np.ndarray, delta: float, tol: float, all_pairs: 
                 pairs.append((start, j))
                 start, turned = j, 0.0
         return np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    return _all_pairs_within_angle(rotations, delta - tol, delta + tol)
+
+
+# (R_i^T R_j)[a, b] = sum_k R_i[k, a] R_j[k, b] is a dot product of R_j's 9 entries (row-major, index 3k + b)
+# with coefficients taken from R_i. Rows: the trace and the three skew differences M21-M12, M02-M20, M10-M01.
+_TERMS = [
+    [(k, a, 3 * k + a, 1.0) for k in range(3) for a in range(3)],
+    [(k, 2, 3 * k + 1, 1.0) for k in range(3)] + [(k, 1, 3 * k + 2, -1.0) for k in range(3)],
+    [(k, 0, 3 * k + 2, 1.0) for k in range(3)] + [(k, 2, 3 * k + 0, -1.0) for k in range(3)],
+    [(k, 1, 3 * k + 0, 1.0) for k in range(3)] + [(k, 0, 3 * k + 1, -1.0) for k in range(3)],
+]
+_PAIR_BLOCK_ELEMENTS = 2_000_000
+
+
+def _all_pairs_within_angle(rotations: np.ndarray, low: float, high: float) -> np.ndarray:
+    """Every (i, j), i < j, whose relative rotation angle lies in [low, high]; blocks of i against all j > i."""
+    n = len(rotations)
+    flat = rotations.reshape(n, 9)
     found = []
-    for i in range(n - 1):
-        angles = rotation_angles(rotations[i].T @ rotations[i + 1 :])
-        j = np.nonzero((delta - tol <= angles) & (angles <= delta + tol))[0] + i + 1
-        found.append(np.stack([np.full(len(j), i), j], axis=1))
+    block = max(1, _PAIR_BLOCK_ELEMENTS // max(n, 1))
+    for start in range(0, n - 1, block):
+        rows = np.arange(start, min(start + block, n - 1))
+        coefficients = np.zeros((len(rows), 4, 9))
+        for term, entries in enumerate(_TERMS):
+            for k, a, index, sign in entries:
+                coefficients[:, term, index] += sign * rotations[rows, k, a]
+        products = (coefficients.reshape(-1, 9) @ flat[start + 1 :].T).reshape(len(rows), 4, -1)
+        cos = (products[:, 0] - 1.0) / 2.0
+        sin = np.sqrt(products[:, 1] ** 2 + products[:, 2] ** 2 + products[:, 3] ** 2) / 2.0
+        angles = np.arctan2(sin, cos)
+        later = (start + 1 + np.arange(n - start - 1))[None, :] > rows[:, None]
+        r, c = np.nonzero(later & (low <= angles) & (angles <= high))
+        found.append(np.stack([rows[r], start + 1 + c], axis=1))
     return np.concatenate(found).astype(np.int64) if found else np.zeros((0, 2), dtype=np.int64)
 
 
