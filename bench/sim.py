@@ -3,7 +3,9 @@
     python bench/sim.py            # writes bench/results/sim.json
 
 Each figure is the median over several repeats of rendering the same keyframes of a 20-object world
-(the machine is shared: medians, and both resolutions measured in the same run).
+(the machine is shared: medians, and both resolutions measured in the same run). Besides wall-clock
+frames/s, frames per CPU-second of this process is recorded: on a loaded machine it is what one
+uncontended core would do. The renderer is single-threaded numpy (one core per process).
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ def machine() -> dict:
         info["torch_threads"] = None
     if hasattr(os, "sched_getaffinity"):
         info["cpus_usable"] = len(os.sched_getaffinity(0))
+    if hasattr(os, "getloadavg"):
+        info["load_average_1min_at_start"] = round(os.getloadavg()[0], 2)
     return info
 
 
@@ -50,15 +54,17 @@ def render_fps(width: int, height: int) -> dict:
     world = make_world(0, 20)
     poses = loop_trajectory(FRAMES, 1, axes=world.loop).poses()
     K = default_intrinsics(width, height)
-    rates = []
+    rates, cpu_rates = [], []
     for r in range(REPEATS):
         rng = np.random.default_rng(r)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for T in poses:
             render(world, T, K, width, height, rng)
         rates.append(FRAMES / (time.perf_counter() - t0))
+        cpu_rates.append(FRAMES / (time.process_time() - c0))
     return {"frames_per_repeat": FRAMES, "repeats": REPEATS, "fps_median": round(statistics.median(rates), 2),
-            "fps_all": [round(x, 2) for x in rates]}
+            "fps_all": [round(x, 2) for x in rates],
+            "fps_per_cpu_second_median": round(statistics.median(cpu_rates), 2)}
 
 
 def generate_fps(fmt: str, frames: int = 60) -> dict:
@@ -85,6 +91,8 @@ def main() -> None:
             print(f"generate {fmt} 320x240: {result['generate'][fmt]['fps_median']} frames/s (render + write + oracle)")
     except ImportError as exc:  # datasets.write not there yet
         result["generate"] = {"skipped": str(exc)}
+    if hasattr(os, "getloadavg"):
+        result["machine"]["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     out = Path(__file__).parent / "results" / "sim.json"
     write_text_atomic(out, json.dumps(result, indent=1) + "\n")
     print(f"wrote {out}")

@@ -111,3 +111,12 @@ def test_every_object_is_in_the_forward_cameras_view_from_part_of_the_loop(seed,
     for o in w.objects:
         assert view_fraction(o.center, w.loop) >= MIN_VIEW_FRACTION
     assert view_fraction(np.zeros(2), w.loop) == 0.0  # the room's centre is always to the side
+
+
+def test_all_three_shapes_in_equal_shares():
+    from collections import Counter
+
+    for seed, n in CASES:
+        counts = Counter(o.shape for o in make_world(seed, n).objects)
+        assert set(counts) == {"box", "cylinder", "sphere"}
+        assert max(counts.values()) - min(counts.values()) <= 1

@@ -378,17 +378,14 @@ def view_fraction(xy: np.ndarray, loop: tuple[float, float]) -> float:
     return float(seen.mean())
 
 
-def _random_shape(rng: np.random.Generator) -> tuple[str, np.ndarray]:
-    shape = SHAPES[int(rng.integers(0, 3))]
+def _random_size(shape: str, rng: np.random.Generator) -> np.ndarray:
     if shape == "box":
-        size = np.array([rng.uniform(0.25, 0.55), rng.uniform(0.25, 0.55), rng.uniform(0.25, 0.9)])
-    elif shape == "cylinder":
+        return np.array([rng.uniform(0.25, 0.55), rng.uniform(0.25, 0.55), rng.uniform(0.25, 0.9)])
+    if shape == "cylinder":
         d = rng.uniform(0.22, 0.45)
-        size = np.array([d, d, rng.uniform(0.3, 1.0)])
-    else:
-        d = rng.uniform(0.28, 0.5)
-        size = np.array([d, d, d])
-    return shape, size
+        return np.array([d, d, rng.uniform(0.3, 1.0)])
+    d = rng.uniform(0.28, 0.5)
+    return np.array([d, d, d])
 
 
 class _Placer:
@@ -455,12 +452,14 @@ def make_world(
         if tries > max_tries:
             raise UsageError(f"cannot fit {n_objects} objects in a {room[0]:g} x {room[1]:g} m room; use fewer")
 
+    # shapes in equal shares, shuffled; a failed placement keeps the shape (so small shapes are not favoured)
+    plan = [SHAPES[int(k)] for k in rng.permutation(np.arange(n_objects) % len(SHAPES))]
     close_pairs, repeated_pairs = [], []
     for _ in range(n_close):
+        s1, s2 = plan[len(shapes)], plan[len(shapes) + 1]
         while True:
             attempt()
-            s1, z1 = _random_shape(rng)
-            s2, z2 = _random_shape(rng)
+            z1, z2 = _random_size(s1, rng), _random_size(s2, rng)
             r1, r2 = footprint(s1, z1), footprint(s2, z2)
             xy1 = placer.random_xy()
             ang = rng.uniform(-math.pi, math.pi)
@@ -475,10 +474,10 @@ def make_world(
                 placer.placed.pop()
                 shapes.pop()
     for _ in range(n_rep):
+        s1, s2 = plan[len(shapes)], plan[len(shapes) + 1]
         while True:
             attempt()
-            s1, z1 = _random_shape(rng)
-            s2, z2 = _random_shape(rng)
+            z1, z2 = _random_size(s1, rng), _random_size(s2, rng)
             xy1, xy2 = placer.random_xy(), placer.random_xy()
             if np.linalg.norm(xy1 - xy2) < REPEAT_MIN_DISTANCE:
                 continue
@@ -492,10 +491,11 @@ def make_world(
                 shapes.pop()
     while len(shapes) < n_objects:
         attempt()
-        s, z = _random_shape(rng)
+        shape = plan[len(shapes)]
+        size = _random_size(shape, rng)
         xy = placer.random_xy()
-        if placer.fits(xy, footprint(s, z)):
-            add(s, z, xy)
+        if placer.fits(xy, footprint(shape, size)):
+            add(shape, size, xy)
 
     # appearances: one per object, except that each repeated pair shares one
     n_app = n_objects - n_rep
