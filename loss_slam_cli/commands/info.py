@@ -58,7 +58,9 @@ def render(summary: dict[str, Any]) -> None:
         )
     for key, value in rows:
         overview.add_row(key, value)
-    console = Console()
+    import sys
+
+    console = Console(width=None if sys.stdout.isatty() else 120)  # piped output: no wrapping at 80 columns
     console.print(overview)
     if summary["streams"]:
         title = "Files" if summary["format"] == "tum" else "Topics"

@@ -15,6 +15,7 @@ import numpy as np
 from loss_slam_cli.errors import InputError, UsageError
 
 CALIBRATION_FILE = "calibration.txt"
+GIVEN_INTRINSICS = "--intrinsics / [dataset] intrinsics"  # where K came from when the user gave it
 
 # Published calibrations of the TUM RGB-D benchmark (RGB camera, fx fy cx cy):
 # https://cvg.cit.tum.de/data/datasets/rgbd-dataset/file_formats#intrinsic_camera_calibration_of_the_kinect

@@ -17,6 +17,8 @@ from loss_slam_cli.datasets.ros_messages import normalize_msgtype
 from loss_slam_cli.datasets.ros_sequence import RosSequence
 from loss_slam_cli.errors import InputError
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
 
 def _serialization(schema: Any, message_encoding: str) -> str:
     if (schema is not None and schema.encoding == "ros1msg") or message_encoding == "ros1":
@@ -40,6 +42,9 @@ class McapSource(MessageSource):
             raise InputError(self.path, f"cannot open ({exc.strerror})") from None
         try:
             self._reader = SeekingReader(self._file)
+            self._file.seek(-len(MCAP_MAGIC), 2)
+            if self._file.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                raise McapError("the file does not end with the MCAP magic: it was cut short while being written or copied")
             summary = self._reader.get_summary()
         except (McapError, EOFError, ValueError, OSError) as exc:
             self._file.close()

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from loss_slam_cli.config import DatasetConfig
-from loss_slam_cli.datasets.intrinsics import intrinsics_from_values
+from loss_slam_cli.datasets.intrinsics import GIVEN_INTRINSICS, intrinsics_from_values
 from loss_slam_cli.datasets.message_source import MessageIndex, MessageSource
 from loss_slam_cli.datasets.ros_messages import (
     TF_MESSAGE,
@@ -85,7 +85,7 @@ class RosSequence(Sequence):
 
     def _intrinsics(self, cfg: DatasetConfig) -> tuple[np.ndarray, str]:
         if cfg.intrinsics:
-            return intrinsics_from_values(cfg.intrinsics), "--intrinsics"
+            return intrinsics_from_values(cfg.intrinsics), GIVEN_INTRINSICS
         topic = self.topics.camera_info
         if topic is None:
             raise InputError(

@@ -11,13 +11,15 @@ import abc
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from loss_slam_cli.datasets.intrinsics import describe_intrinsics
-from loss_slam_cli.frame import Frame
-from loss_slam_cli.trajectory import Trajectory
+
+if TYPE_CHECKING:  # kept out of the import path of `loss-slam info` errors (scipy is slow to import)
+    from loss_slam_cli.frame import Frame
+    from loss_slam_cli.trajectory import Trajectory
 
 
 @dataclass(frozen=True)

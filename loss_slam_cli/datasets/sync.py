@@ -43,14 +43,13 @@ def associate_one_to_one(first: np.ndarray, second: np.ndarray, max_difference: 
 
 def _slerp(q0: np.ndarray, q1: np.ndarray, alpha: float) -> np.ndarray:
     """Shortest-path spherical interpolation of unit quaternions (x, y, z, w)."""
-    dot = float(np.dot(q0, q1))
-    if dot < 0.0:
-        q1, dot = -q1, -dot
-    if dot > 0.9995:  # nearly parallel: normalised lerp is exact to rounding
-        q = q0 + alpha * (q1 - q0)
-    else:
-        theta = np.arccos(dot)
-        q = (np.sin((1.0 - alpha) * theta) * q0 + np.sin(alpha * theta) * q1) / np.sin(theta)
+    if float(np.dot(q0, q1)) < 0.0:
+        q1 = -q1
+    # angle between the 4-vectors, accurate for small angles (arccos of the dot product is not)
+    theta = 2.0 * np.arctan2(np.linalg.norm(q1 - q0), np.linalg.norm(q1 + q0))
+    if theta < 1e-12:
+        return q0.copy()
+    q = (np.sin((1.0 - alpha) * theta) * q0 + np.sin(alpha * theta) * q1) / np.sin(theta)
     return q / np.linalg.norm(q)
 
 

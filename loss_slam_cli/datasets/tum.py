@@ -18,6 +18,7 @@ from loss_slam_cli.config import DatasetConfig
 from loss_slam_cli.datasets.depth_units import TUM_UNITS_PER_METRE, depth_from_units
 from loss_slam_cli.datasets.intrinsics import (
     CALIBRATION_FILE,
+    GIVEN_INTRINSICS,
     PUBLISHED_TUM_INTRINSICS,
     intrinsics_from_values,
     intrinsics_matrix,
@@ -103,7 +104,7 @@ def read_depth_png(path: Path) -> np.ndarray:
 def _intrinsics(folder: Path, cfg: DatasetConfig) -> tuple[np.ndarray, str]:
     """K and where it came from: --intrinsics, calibration.txt, the published TUM calibration."""
     if cfg.intrinsics:
-        return intrinsics_from_values(cfg.intrinsics), "--intrinsics"
+        return intrinsics_from_values(cfg.intrinsics), GIVEN_INTRINSICS
     calibration = folder / CALIBRATION_FILE
     if calibration.is_file():
         return read_calibration_file(calibration), CALIBRATION_FILE

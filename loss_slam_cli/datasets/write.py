@@ -84,7 +84,7 @@ def write_sequence(
             _write_tum(target, checked, K, groundtruth, odometry)
         else:
             names = _topic_names(topics, rgb_encoding, depth_encoding, odometry_type)
-            with _open_message_writer(target, fmt) as add:
+            with message_writer(target, fmt) as add:
                 _write_messages(add, checked, K, groundtruth, odometry, names, rgb_encoding, depth_encoding, odometry_type)
     return out
 
@@ -288,8 +288,9 @@ def typestore_message(store: Any, msgtype: str, fields: dict[str, Any]) -> Any:
 
 
 @contextmanager
-def _open_message_writer(path: Path, fmt: str) -> Iterator[AddMessage]:
-    """An `add(topic, msgtype, fields, t)` writing into a new bag or MCAP at `path`."""
+def message_writer(path: Path, fmt: str) -> Iterator[AddMessage]:
+    """`add(topic, msgtype, fields, t)` writing messages (field dicts, see ros_messages) into a new
+    rosbag1 | rosbag2 | rosbag2-mcap | mcap at `path`; t (s) is the receive time. Not atomic by itself."""
     if fmt == "mcap":
         from mcap_ros2.writer import Writer as McapRos2Writer
 
