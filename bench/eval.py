@@ -94,7 +94,9 @@ def evo_once(gt_path: Path, est_path: Path) -> tuple[dict, dict]:
     ref, est = sync.associate_trajectories(
         file_interface.read_tum_trajectory_file(str(gt_path)), file_interface.read_tum_trajectory_file(str(est_path))
     )
-    rpe_stats = rpe(ref, est, metrics.PoseRelation.translation_part, delta=1, delta_unit=metrics.Unit.frames, align=True).stats
+    rpe_stats = rpe(
+        ref, est, metrics.PoseRelation.translation_part, delta=1, delta_unit=metrics.Unit.frames, align=True
+    ).stats
     return ape_stats, rpe_stats
 
 
@@ -109,7 +111,9 @@ def main() -> None:
 
         library_s, library_all = median_seconds(lambda: evaluate(ref, estimate, OPTIONS), REPEATS)
         read_s, _ = median_seconds(lambda: (read_reference(gt_path), read_estimate(est_path)), REPEATS)
-        end_to_end_s, _ = median_seconds(lambda: evaluate(read_reference(gt_path), read_estimate(est_path), OPTIONS), REPEATS)
+        end_to_end_s, _ = median_seconds(
+            lambda: evaluate(read_reference(gt_path), read_estimate(est_path), OPTIONS), REPEATS
+        )
         all_pairs_s, _ = median_seconds(lambda: evaluate(ref, estimate, OPTIONS_RPE_METRES_ALL_PAIRS), 3)
 
         evo = None
@@ -122,8 +126,12 @@ def main() -> None:
                 for m, stats in (("ape", evo_ape), ("rpe", evo_rpe))
                 for k, v in stats.items()
             )
-            evo = {"ape_a_plus_rpe_s_median": round(evo_s, 4), "repeats": EVO_REPEATS, "speedup_library": round(evo_s / library_s, 1),
-                   "max_relative_difference_of_statistics": worst}
+            evo = {
+                "ape_a_plus_rpe_s_median": round(evo_s, 4),
+                "repeats": EVO_REPEATS,
+                "speedup_library": round(evo_s / library_s, 1),
+                "max_relative_difference_of_statistics": worst,
+            }
         except ImportError:
             pass
 

@@ -72,14 +72,20 @@ def scenarios() -> list[Scenario]:
     out = [Scenario("noisy", gt, _jittered(perturbed(gt, seed=1), rng))]
     out.append(Scenario("scaled", gt, _jittered(perturbed(gt, seed=2, scale=0.37), rng)))
     shifted = perturbed(gt, seed=3, scale=1.8)
-    out.append(Scenario("offset", gt, Trajectory(shifted.timestamps + 0.25, shifted.positions, shifted.quaternions), -0.25))
+    out.append(
+        Scenario("offset", gt, Trajectory(shifted.timestamps + 0.25, shifted.positions, shifted.quaternions), -0.25)
+    )
     keep = np.sort(rng.choice(len(gt), size=int(0.7 * len(gt)), replace=False))
     out.append(Scenario("dropped", gt, perturbed(gt, seed=4).subset(keep)))
     est = perturbed(gt, seed=5, scale=2.5)
     # extra estimate poses half-way between gt stamps (beyond t_max_diff) and outside the gt's time span
     gaps = (gt.timestamps[:-1] + gt.timestamps[1:]) / 2
-    extra_t = np.concatenate([gt.timestamps[0] - 1.0 - np.arange(5) * 0.1, gaps[::10], gt.timestamps[-1] + 0.5 + np.arange(5) * 0.1])
-    extra = perturbed(Trajectory(extra_t, rng.normal(0, 1, (len(extra_t), 3)), _random_quats(rng, len(extra_t))), seed=6)
+    extra_t = np.concatenate(
+        [gt.timestamps[0] - 1.0 - np.arange(5) * 0.1, gaps[::10], gt.timestamps[-1] + 0.5 + np.arange(5) * 0.1]
+    )
+    extra = perturbed(
+        Trajectory(extra_t, rng.normal(0, 1, (len(extra_t), 3)), _random_quats(rng, len(extra_t))), seed=6
+    )
     order = np.argsort(np.concatenate([est.timestamps, extra.timestamps]), kind="stable")
     merged = Trajectory(
         np.concatenate([est.timestamps, extra.timestamps])[order],
@@ -88,7 +94,9 @@ def scenarios() -> list[Scenario]:
     )
     out.append(Scenario("unmatched", gt.subset(np.arange(20, len(gt) - 20)), merged))
     dense_gt = ground_truth(n=600, rate=90.0, seed=8)
-    out.append(Scenario("sparse-estimate", dense_gt, perturbed(dense_gt, seed=9, scale=0.8).subset(np.arange(0, 600, 4))))
+    out.append(
+        Scenario("sparse-estimate", dense_gt, perturbed(dense_gt, seed=9, scale=0.8).subset(np.arange(0, 600, 4)))
+    )
     return out
 
 

@@ -73,7 +73,9 @@ def test_shorter_trajectory_is_the_query_and_offset_goes_to_the_estimate(n_ref, 
     est = gt.subset(np.sort(rng.choice(120, n_est, replace=False)))
     est = Trajectory(est.timestamps + 0.1 + rng.uniform(-0.004, 0.004, n_est), est.positions, est.quaternions)
     ours = associate_trajectories(ref, est, max_diff=0.02, offset=-0.1)
-    evo_ref, evo_est = sync.associate_trajectories(_evo_trajectory(ref), _evo_trajectory(est), max_diff=0.02, offset_2=-0.1)
+    evo_ref, evo_est = sync.associate_trajectories(
+        _evo_trajectory(ref), _evo_trajectory(est), max_diff=0.02, offset_2=-0.1
+    )
     assert np.array_equal(ours.reference.timestamps, evo_ref.timestamps)
     assert np.array_equal(ours.estimate.timestamps, evo_est.timestamps)
     assert np.array_equal(ours.reference.positions, evo_ref.positions_xyz)

@@ -34,7 +34,9 @@ def pair(tmp_path_factory):
 def test_json_numbers_equal_evo(pair, tmp_path, capsys):
     gt, est = pair
     out_json = tmp_path / "deep" / "eval.json"
-    code, out, err = run_eval(capsys, est, gt, "-as", "--rpe", "--delta", "0.3", "--delta-unit", "m", "--json", out_json)
+    code, out, err = run_eval(
+        capsys, est, gt, "-as", "--rpe", "--delta", "0.3", "--delta-unit", "m", "--json", out_json
+    )
     assert code == 0, err
     report = json.loads(out_json.read_text())
     [entry] = report["results"]
@@ -91,13 +93,29 @@ def test_config_section_and_flags(pair, tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--config", str(cfg), "eval", str(est), str(gt), "--json", str(tmp_path / "a.json")])
     with pytest.raises(SystemExit):
-        main(["--config", str(cfg), "eval", str(est), str(gt), "--no-correct-scale", "-r", "trans", "--json", str(tmp_path / "b.json")])
+        main(
+            [
+                "--config",
+                str(cfg),
+                "eval",
+                str(est),
+                str(gt),
+                "--no-correct-scale",
+                "-r",
+                "trans",
+                "--json",
+                str(tmp_path / "b.json"),
+            ]
+        )
     capsys.readouterr()
     a = json.loads((tmp_path / "a.json").read_text())
     b = json.loads((tmp_path / "b.json").read_text())
     assert a["results"][0]["alignment"]["method"] == "sim3" and a["results"][0]["ape"]["unit"] == "deg"
     assert b["results"][0]["alignment"]["method"] == "se3" and b["results"][0]["ape"]["unit"] == "m"
-    assert_stats_equal(a["results"][0]["ape"]["statistics"], evo_result(gt, est, relation="rotation_angle_deg", align=True, correct_scale=True).stats)
+    assert_stats_equal(
+        a["results"][0]["ape"]["statistics"],
+        evo_result(gt, est, relation="rotation_angle_deg", align=True, correct_scale=True).stats,
+    )
 
 
 MALFORMED = {
@@ -179,9 +197,13 @@ def test_folder_without_ground_truth_is_a_one_line_error(pair, tmp_path, capsys)
 
 def test_process_exit_code_and_output(pair):
     gt, est = pair
-    ok = subprocess.run([sys.executable, "-m", "loss_slam_cli", "eval", str(est), str(gt), "-as"], capture_output=True, text=True)
+    ok = subprocess.run(
+        [sys.executable, "-m", "loss_slam_cli", "eval", str(est), str(gt), "-as"], capture_output=True, text=True
+    )
     assert ok.returncode == 0 and "Sim(3)" in ok.stdout and "rmse" in ok.stdout
-    bad = subprocess.run([sys.executable, "-m", "loss_slam_cli", "eval", str(est), str(gt) + ".missing"], capture_output=True, text=True)
+    bad = subprocess.run(
+        [sys.executable, "-m", "loss_slam_cli", "eval", str(est), str(gt) + ".missing"], capture_output=True, text=True
+    )
     assert bad.returncode != 0 and "no such file" in bad.stderr and "Traceback" not in bad.stderr
 
 

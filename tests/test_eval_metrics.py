@@ -8,7 +8,15 @@ from scipy.spatial.transform import Rotation
 
 from eval_helpers import ground_truth, perturbed
 from loss_slam_cli.errors import InputError, UsageError
-from loss_slam_cli.evaluate import DeltaUnit, PoseRelation, align_poses, ape_errors, error_statistics, rpe_pairs, umeyama
+from loss_slam_cli.evaluate import (
+    DeltaUnit,
+    PoseRelation,
+    align_poses,
+    ape_errors,
+    error_statistics,
+    rpe_pairs,
+    umeyama,
+)
 from loss_slam_cli.evaluate.metrics import parse_delta_unit, parse_pose_relation, rotation_angles
 
 geometry = pytest.importorskip("evo.core.geometry")
@@ -36,7 +44,9 @@ def test_umeyama_recovers_a_known_similarity_exactly():
     R = Rotation.from_euler("zyx", [30, -20, 10], degrees=True).as_matrix()
     dst = 0.25 * src @ R.T + [1.0, -2.0, 3.0]
     r, t, s = umeyama(src, dst, True)
-    assert np.allclose(r, R, atol=1e-12) and np.allclose(t, [1, -2, 3], atol=1e-12) and s == pytest.approx(0.25, rel=1e-12)
+    assert (
+        np.allclose(r, R, atol=1e-12) and np.allclose(t, [1, -2, 3], atol=1e-12) and s == pytest.approx(0.25, rel=1e-12)
+    )
 
 
 @pytest.mark.parametrize("points", ["axis-line", "coincident"])
@@ -76,7 +86,12 @@ def test_rotation_angles_are_accurate_near_zero_and_pi():
 
 def test_ape_of_identical_trajectories_is_zero_for_every_relation():
     poses = ground_truth(30).poses()
-    for relation in (PoseRelation.TRANSLATION, PoseRelation.ROTATION_ANGLE_DEG, PoseRelation.FULL, PoseRelation.ROTATION_PART):
+    for relation in (
+        PoseRelation.TRANSLATION,
+        PoseRelation.ROTATION_ANGLE_DEG,
+        PoseRelation.FULL,
+        PoseRelation.ROTATION_PART,
+    ):
         assert np.max(ape_errors(poses, poses, relation)) < 1e-12
     with pytest.raises(UsageError, match="RPE"):
         ape_errors(poses, poses, PoseRelation.POINT_DISTANCE_RATIO)
@@ -142,7 +157,15 @@ def test_statistics_equal_evo():
 
 def test_statistics_definitions():
     s = error_statistics(np.array([3.0, 4.0]))
-    assert (s.rmse, s.mean, s.median, s.std, s.min, s.max, s.sse) == (pytest.approx(np.sqrt(12.5)), 3.5, 3.5, 0.5, 3.0, 4.0, 25.0)
+    assert (s.rmse, s.mean, s.median, s.std, s.min, s.max, s.sse) == (
+        pytest.approx(np.sqrt(12.5)),
+        3.5,
+        3.5,
+        0.5,
+        3.0,
+        4.0,
+        25.0,
+    )
     with pytest.raises(ValueError):
         error_statistics(np.array([]))
 

@@ -70,7 +70,9 @@ def test_ape_statistics_equal_evo_for_every_alignment_and_relation(files, scenar
         _check_against_evo(mine.ape, theirs, what)
         if alignment in ("se3", "sim3", "origin", "se3-first-40"):
             # evo reports the Sim(3) it applied; for scale-only it reports an unapplied rotation too
-            assert np.allclose(mine.alignment.matrix, theirs.np_arrays["alignment_transformation_sim3"], rtol=1e-9, atol=1e-12)
+            assert np.allclose(
+                mine.alignment.matrix, theirs.np_arrays["alignment_transformation_sim3"], rtol=1e-9, atol=1e-12
+            )
         if "scale" in alignment or alignment == "sim3":
             evo_scale = np.cbrt(np.linalg.det(theirs.np_arrays["alignment_transformation_sim3"][:3, :3]))
             if alignment != "scale+origin":
@@ -83,7 +85,13 @@ RPE_DELTAS = {
     "5-frames-all": {"delta": 5, "delta_unit": "f", "all_pairs": True},
     "0.3m": {"delta": 0.3, "delta_unit": "m"},
     "0.3m-all": {"delta": 0.3, "delta_unit": "m", "all_pairs": True},
-    "0.5m-all-from-ref": {"delta": 0.5, "delta_unit": "m", "all_pairs": True, "pairs_from_reference": True, "delta_tol": 0.05},
+    "0.5m-all-from-ref": {
+        "delta": 0.5,
+        "delta_unit": "m",
+        "all_pairs": True,
+        "pairs_from_reference": True,
+        "delta_tol": 0.05,
+    },
     "20deg": {"delta": 20, "delta_unit": "d"},
     "0.3rad-all": {"delta": 0.3, "delta_unit": "r", "all_pairs": True},
 }
@@ -126,7 +134,9 @@ def test_rpe_relations_equal_evo(files, relation, alignment):
         _check_against_evo(mine.rpe, theirs, f"{relation.value}/{rpe}/{alignment}")
 
 
-@pytest.mark.parametrize("window", [(None, 1_305_031_106.0), (1_305_031_103.5, None), (1_305_031_103.0, 1_305_031_107.25)])
+@pytest.mark.parametrize(
+    "window", [(None, 1_305_031_106.0), (1_305_031_103.5, None), (1_305_031_103.0, 1_305_031_107.25)]
+)
 def test_time_range_and_max_diff_equal_evo(files, window):
     gt_path, est_path = files["noisy"]
     t_start, t_end = window

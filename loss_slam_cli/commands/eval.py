@@ -19,27 +19,101 @@ def register(app: typer.Typer) -> None:
     def eval(
         ctx: typer.Context,
         trajectories: List[Path] = typer.Argument(
-            ..., metavar="EST... GT", help="Estimated TUM trajectories, then the ground truth (a TUM file or a dataset)."
+            ...,
+            metavar="EST... GT",
+            help="Estimated TUM trajectories, then the ground truth (a TUM file or a dataset).",
         ),
-        align: Optional[bool] = typer.Option(None, "--align/--no-align", "-a", help="SE(3) Umeyama alignment (with -s: Sim(3)).", rich_help_panel=_ALIGN),
-        correct_scale: Optional[bool] = typer.Option(None, "--correct-scale/--no-correct-scale", "-s", help="Correct the scale (alone: scale only).", rich_help_panel=_ALIGN),
-        align_origin: Optional[bool] = typer.Option(None, "--align-origin/--no-align-origin", help="Move the first estimated pose onto the first reference pose.", rich_help_panel=_ALIGN),
-        n_to_align: Optional[int] = typer.Option(None, "--n-to-align", help="Fit the alignment on the first N matched poses (-1: all).", rich_help_panel=_ALIGN),
-        t_max_diff: Optional[float] = typer.Option(None, "--t-max-diff", help="Max. time difference of matched poses, s [default: 0.01].", rich_help_panel=_SYNC),
-        t_offset: Optional[float] = typer.Option(None, "--t-offset", help="Added to the estimate's stamps for matching, s.", rich_help_panel=_SYNC),
-        t_start: Optional[float] = typer.Option(None, "--t-start", help="Use ground truth from this stamp on, s.", rich_help_panel=_SYNC),
-        t_end: Optional[float] = typer.Option(None, "--t-end", help="Use ground truth up to this stamp, s.", rich_help_panel=_SYNC),
-        pose_relation: Optional[str] = typer.Option(None, "--pose-relation", "-r", help="trans | rot (deg) | rot-rad | rot-part | full | point-distance | point-distance-ratio (RPE only) [default: trans].", show_default=False),
-        rpe: Optional[bool] = typer.Option(None, "--rpe/--no-rpe", help="Also compute the relative pose error.", rich_help_panel=_RPE),
-        delta: Optional[float] = typer.Option(None, "--delta", "-d", help="RPE pair spacing [default: 1].", rich_help_panel=_RPE),
-        delta_unit: Optional[str] = typer.Option(None, "--delta-unit", "-u", help="f (frames) | m (metres) | d (degrees) | r (radians) [default: f].", rich_help_panel=_RPE),
-        delta_tol: Optional[float] = typer.Option(None, "--delta-tol", help="Relative tolerance of --all-pairs in m / d / r [default: 0.1].", rich_help_panel=_RPE),
-        all_pairs: Optional[bool] = typer.Option(None, "--all-pairs/--consecutive-pairs", help="RPE over all pairs at distance delta, not only consecutive ones.", rich_help_panel=_RPE),
-        pairs_from_reference: Optional[bool] = typer.Option(None, "--pairs-from-reference/--pairs-from-estimate", help="Choose RPE pairs on the ground truth.", rich_help_panel=_RPE),
-        json_path: Optional[Path] = typer.Option(None, "--json", help="Write the statistics and alignments to this JSON file.", rich_help_panel=_OUT),
-        plot_path: Optional[Path] = typer.Option(None, "--plot", help="Write a PNG: trajectory coloured by APE over the ground truth, errors over time.", rich_help_panel=_OUT),
-        dataset_format: Optional[str] = typer.Option(None, "--format", help="Reader of a dataset given as GT (default: guessed).", rich_help_panel=_DATASET),
-        groundtruth_topic: Optional[str] = typer.Option(None, "--groundtruth-topic", help="Ground-truth topic of a bag given as GT.", rich_help_panel=_DATASET),
+        align: Optional[bool] = typer.Option(
+            None, "--align/--no-align", "-a", help="SE(3) Umeyama alignment (with -s: Sim(3)).", rich_help_panel=_ALIGN
+        ),
+        correct_scale: Optional[bool] = typer.Option(
+            None,
+            "--correct-scale/--no-correct-scale",
+            "-s",
+            help="Correct the scale (alone: scale only).",
+            rich_help_panel=_ALIGN,
+        ),
+        align_origin: Optional[bool] = typer.Option(
+            None,
+            "--align-origin/--no-align-origin",
+            help="Move the first estimated pose onto the first reference pose.",
+            rich_help_panel=_ALIGN,
+        ),
+        n_to_align: Optional[int] = typer.Option(
+            None,
+            "--n-to-align",
+            help="Fit the alignment on the first N matched poses (-1: all).",
+            rich_help_panel=_ALIGN,
+        ),
+        t_max_diff: Optional[float] = typer.Option(
+            None,
+            "--t-max-diff",
+            help="Max. time difference of matched poses, s \\[default: 0.01].",
+            rich_help_panel=_SYNC,
+        ),
+        t_offset: Optional[float] = typer.Option(
+            None, "--t-offset", help="Added to the estimate's stamps for matching, s.", rich_help_panel=_SYNC
+        ),
+        t_start: Optional[float] = typer.Option(
+            None, "--t-start", help="Use ground truth from this stamp on, s.", rich_help_panel=_SYNC
+        ),
+        t_end: Optional[float] = typer.Option(
+            None, "--t-end", help="Use ground truth up to this stamp, s.", rich_help_panel=_SYNC
+        ),
+        pose_relation: Optional[str] = typer.Option(
+            None,
+            "--pose-relation",
+            "-r",
+            help="trans | rot (deg) | rot-rad | rot-part | full | point-distance | "
+            "point-distance-ratio (RPE only) \\[default: trans].",
+            show_default=False,
+        ),
+        rpe: Optional[bool] = typer.Option(
+            None, "--rpe/--no-rpe", help="Also compute the relative pose error.", rich_help_panel=_RPE
+        ),
+        delta: Optional[float] = typer.Option(
+            None, "--delta", "-d", help="RPE pair spacing \\[default: 1].", rich_help_panel=_RPE
+        ),
+        delta_unit: Optional[str] = typer.Option(
+            None,
+            "--delta-unit",
+            "-u",
+            help="f (frames) | m (metres) | d (degrees) | r (radians) \\[default: f].",
+            rich_help_panel=_RPE,
+        ),
+        delta_tol: Optional[float] = typer.Option(
+            None,
+            "--delta-tol",
+            help="Relative tolerance of --all-pairs in m / d / r \\[default: 0.1].",
+            rich_help_panel=_RPE,
+        ),
+        all_pairs: Optional[bool] = typer.Option(
+            None,
+            "--all-pairs/--consecutive-pairs",
+            help="RPE over all pairs at distance delta, not only consecutive ones.",
+            rich_help_panel=_RPE,
+        ),
+        pairs_from_reference: Optional[bool] = typer.Option(
+            None,
+            "--pairs-from-reference/--pairs-from-estimate",
+            help="Choose RPE pairs on the ground truth.",
+            rich_help_panel=_RPE,
+        ),
+        json_path: Optional[Path] = typer.Option(
+            None, "--json", help="Write the statistics and alignments to this JSON file.", rich_help_panel=_OUT
+        ),
+        plot_path: Optional[Path] = typer.Option(
+            None,
+            "--plot",
+            help="Write a PNG: trajectory coloured by APE over the ground truth, errors over time.",
+            rich_help_panel=_OUT,
+        ),
+        dataset_format: Optional[str] = typer.Option(
+            None, "--format", help="Reader of a dataset given as GT (default: guessed).", rich_help_panel=_DATASET
+        ),
+        groundtruth_topic: Optional[str] = typer.Option(
+            None, "--groundtruth-topic", help="Ground-truth topic of a bag given as GT.", rich_help_panel=_DATASET
+        ),
     ) -> None:
         """Score trajectories against ground truth: absolute (and relative) pose error, numerically as evo.
 
@@ -49,7 +123,7 @@ def register(app: typer.Typer) -> None:
 
           loss-slam eval runs/em/trajectory.tum sample_data/sim_room/groundtruth.txt -a
 
-          loss-slam eval ml.tum mm.tum em.tum groundtruth.txt -as --rpe --delta 1 --delta-unit m --json eval.json --plot eval.png
+          loss-slam eval ml.tum mm.tum em.tum gt.txt -as --rpe -d 1 -u m --json eval.json --plot eval.png
         """
         from rich.console import Console
 

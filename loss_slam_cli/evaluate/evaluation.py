@@ -46,14 +46,6 @@ class EvalOptions:
         if not (self.ape or self.rpe):
             raise UsageError("nothing to compute: enable APE or RPE")
 
-    @property
-    def alignment_label(self) -> str:
-        if self.align:
-            return "Sim(3) Umeyama" if self.correct_scale else "SE(3) Umeyama"
-        if self.align_origin:
-            return "scale + origin" if self.correct_scale else "origin"
-        return "scale only" if self.correct_scale else "none"
-
 
 @dataclass(frozen=True)
 class MetricResult:

@@ -163,9 +163,7 @@ def rpe_pairs(
         to_rad = np.deg2rad if unit is DeltaUnit.DEGREES else float
         pairs = _pairs_by_angle(poses[:, :3, :3], to_rad(delta), to_rad(delta * rel_tol), all_pairs)
     if len(pairs) == 0:
-        raise InputError(
-            None, f"RPE delta {delta:g} ({unit.name.lower()}) gives no pose pairs: try a smaller delta"
-        )
+        raise InputError(None, f"RPE delta {delta:g} ({unit.name.lower()}) gives no pose pairs: try a smaller delta")
     return pairs
 
 

@@ -58,7 +58,9 @@ def _draw_over_time(ax, metric: MetricResult, reference_stamps: np.ndarray, t0: 
     ax.plot(stamps - t0, metric.errors, color="tab:gray", lw=1.0)
     stats = metric.statistics
     for name, value, style in (("rmse", stats.rmse, "-"), ("median", stats.median, ":"), ("mean", stats.mean, "--")):
-        ax.axhline(value, color="tab:red" if name == "rmse" else "tab:blue", ls=style, lw=1.0, label=f"{name} {value:.4g}")
+        ax.axhline(
+            value, color="tab:red" if name == "rmse" else "tab:blue", ls=style, lw=1.0, label=f"{name} {value:.4g}"
+        )
     ax.set_xlabel("time since the ground truth's first pose [s]")
     ax.set_ylabel(_metric_label(metric))
     ax.set_ylim(bottom=0)
@@ -75,7 +77,9 @@ def evaluation_figure(reference: Trajectory, results: list[tuple[str, Evaluation
     grid = fig.subplots(len(results), columns, squeeze=False)
     for row, (name, result) in enumerate(results):
         _draw_top_view(grid[row, 0], reference, result, axes, fig)
-        grid[row, 0].set_title(f"{name}\n{len(result.association)} matched poses, alignment: {result.alignment.method}", fontsize=9)
+        grid[row, 0].set_title(
+            f"{name}\n{len(result.association)} matched poses, alignment: {result.alignment.method}", fontsize=9
+        )
         t0 = reference.timestamps[0]  # one time axis for every estimate
         metrics = [m for m in (result.ape, result.rpe) if m is not None]
         for col, metric in enumerate(metrics, start=1):

@@ -55,7 +55,9 @@ def options_dict(options: EvalOptions) -> dict[str, Any]:
     }
 
 
-def result_dict(estimate_name: str, estimate_poses: int, result: EvaluationResult, options: EvalOptions) -> dict[str, Any]:
+def result_dict(
+    estimate_name: str, estimate_poses: int, result: EvaluationResult, options: EvalOptions
+) -> dict[str, Any]:
     out: dict[str, Any] = {
         "estimate": estimate_name,
         "estimate_poses": estimate_poses,

@@ -31,9 +31,7 @@ def _alignment_cell(result: EvaluationResult) -> str:
     return text
 
 
-def metric_table(
-    rows: list[tuple[str, int, EvaluationResult]], which: str, options: EvalOptions
-) -> Table | None:
+def metric_table(rows: list[tuple[str, int, EvaluationResult]], which: str, options: EvalOptions) -> Table | None:
     """Table of `which` ("ape" | "rpe"): one column per (estimate name, its pose count, result)."""
     present = [(name, n, r, getattr(r, which)) for name, n, r in rows if getattr(r, which) is not None]
     if not present:
