@@ -6,6 +6,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 import torch
 
 from loss_slam_cli.encoder.vit import VisionTransformer, vit_small
@@ -41,6 +42,12 @@ def vits8_checkpoint(path: Path) -> Path:
     gen = torch.Generator().manual_seed(1)
     torch.save({k: torch.randn(shape, generator=gen) * 0.02 for k, shape in shapes.items()}, path)
     return path
+
+
+@pytest.fixture(scope="session")
+def vits8_file(tmp_path_factory) -> Path:
+    """One ViT-S/8-shaped checkpoint for the whole session (import this fixture into a test module)."""
+    return vits8_checkpoint(tmp_path_factory.mktemp("vits8") / "vits8.pth")
 
 
 def image(seed: int, height: int = 48, width: int = 64) -> np.ndarray:

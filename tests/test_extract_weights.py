@@ -8,17 +8,12 @@ import shutil
 import pytest
 import torch
 
-from extract_helpers import save_checkpoint, tiny_vit, vits8_checkpoint
+from extract_helpers import save_checkpoint, tiny_vit, vits8_file  # noqa: F401 (a fixture)
 from loss_slam_cli.config import ExtractConfig
 from loss_slam_cli.encoder import weights
 from loss_slam_cli.encoder.registry import build_encoder
 from loss_slam_cli.encoder.weights import MissingWeightsError, read_checkpoint, resolve_official
 from loss_slam_cli.errors import InputError
-
-
-@pytest.fixture(scope="module")
-def vits8_file(tmp_path_factory):
-    return vits8_checkpoint(tmp_path_factory.mktemp("vits8") / "vits8.pth")
 
 
 @pytest.fixture

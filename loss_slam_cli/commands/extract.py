@@ -17,10 +17,12 @@ RUN_PANEL = "Run"
 def _heads(text: str | None) -> list[int] | None:
     if text is None:
         return None
+    from loss_slam_cli.errors import UsageError
+
     try:
         return [int(h) for h in text.replace(" ", "").split(",") if h]
     except ValueError:
-        raise typer.BadParameter(f"'{text}': expected head indices like 0,2,4,5") from None
+        raise UsageError(f"--saliency-heads '{text}': expected head indices like 0,2,4,5") from None
 
 
 def register(app: typer.Typer) -> None:

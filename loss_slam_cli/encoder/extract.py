@@ -185,6 +185,8 @@ def build_manifest(
 def _prepare_store(store: FeatureStore, manifest: dict[str, Any], overwrite: bool) -> None:
     """Refuse to mix features made with other parameters into a store, unless told to replace them."""
     path = store.root / MANIFEST
+    for stale in store.root.glob(".*.tmp"):  # temp files of a killed run's atomic writes
+        stale.unlink(missing_ok=True)
     leftovers = store.indices()
     if store.exists():
         try:

@@ -1,0 +1,86 @@
+"""`loss-slam extract` end to end on a TUM folder: outputs, one-line errors, and resume after a kill."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from extract_helpers import save_checkpoint, store_bytes, tiny_vit, write_tum_folder
+from loss_slam_cli.cli import main
+
+
+@pytest.fixture(scope="module")
+def tiny_file(tmp_path_factory):
+    return save_checkpoint(tiny_vit(), tmp_path_factory.mktemp("tiny") / "tiny.pth", arch=True)
+
+
+def cli(capsys, *args) -> tuple[int, str, str]:
+    """The CLI in this process (a subprocess would spend seconds importing torch): exit code, stdout, stderr."""
+    with pytest.raises(SystemExit) as exited:
+        main([str(a) for a in args])
+    out = capsys.readouterr()
+    return exited.value.code, out.out, out.err
+
+
+def command(dataset, out, weights, *extra):
+    return ["extract", dataset, "--out", out, "--encoder", "vit", "--weights", weights, "--load-size", "48",
+            "--dtype", "float32", *extra]  # fmt: skip
+
+
+def test_extract_a_tum_folder(tmp_path, tiny_file, capsys):
+    data = write_tum_folder(tmp_path / "tum", n=16, rate_hz=30.0)
+    code, out, err = cli(capsys, *command(data, tmp_path / "run", tiny_file))
+    assert code == 0, err
+    assert "3 keyframes of 16 frames" in " ".join(out.split()) and "frames/s" in err
+    m = json.loads((tmp_path / "run" / "features" / "manifest.json").read_text())
+    assert m["frames"] == [0, 6, 12] and m["dataset"] == {"path": str(data.resolve()), "format": "tum", "frames": 16}
+    assert m["complete"] and m["encoder"]["load_size"] == 48
+
+    code, out, err = cli(capsys, *command(data, tmp_path / "run", tiny_file, "--stride", "8", "--no-progress"))
+    assert code == 1 and len(err.strip().splitlines()) == 1
+    assert "manifest.json" in err and "encoder.stride: stored 4, asked 8" in err and "--overwrite" in err
+
+    code, out, err = cli(capsys, *command(data, tmp_path / "run", tiny_file, "--stride", "8", "--overwrite", "--every", "5"))
+    assert code == 0 and "4 keyframes of 16 frames" in " ".join(out.split())
+
+
+def test_option_and_weight_errors_are_one_line(tmp_path, tiny_file, capsys, monkeypatch):
+    data = write_tum_folder(tmp_path / "tum", n=2)
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "empty_torch_home"))
+    code, _, err = cli(capsys, "extract", data, "--out", tmp_path / "run")
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "no weights for dino_vits8" in err and "--weights" in err
+    code, _, err = cli(capsys, "extract", data, "--out", tmp_path / "run", "--weights", tmp_path / "nope.pth")
+    assert code == 1 and "nope.pth: no such weights file" in err
+    code, _, err = cli(capsys, *command(data, tmp_path / "run", tiny_file, "--saliency-heads", "0,x"))
+    assert code == 2 and "--saliency-heads '0,x'" in err and len(err.strip().splitlines()) == 1
+    code, _, err = cli(capsys, *command(data, tmp_path / "run", tiny_file, "--preset", "fastest"))
+    assert code == 2 and "unknown preset 'fastest'" in err
+
+
+def test_resume_after_kill_gives_identical_files(tmp_path, tiny_file, capsys):
+    data = write_tum_folder(tmp_path / "tum", n=40)
+    args = command(data, tmp_path / "killed", tiny_file, "--every", "1")
+    proc = subprocess.Popen([sys.executable, "-m", "loss_slam_cli", *map(str, args)], stderr=subprocess.DEVNULL)
+    features = tmp_path / "killed" / "features"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(list(features.glob("frame_*.npz"))) < 3:
+        assert proc.poll() is None, "extraction ended before it could be interrupted"
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    written = len(list(features.glob("frame_*.npz")))
+    assert 3 <= written < 40, written
+    assert json.loads((features / "manifest.json").read_text())["complete"] is False
+
+    code, out, err = cli(capsys, *args)
+    assert code == 0, err
+    assert f"{40 - written} encoded, {written} kept" in " ".join(out.split())
+    code, _, err = cli(capsys, *command(data, tmp_path / "clean", tiny_file, "--every", "1"))
+    assert code == 0, err
+    assert store_bytes(tmp_path / "killed") == store_bytes(tmp_path / "clean")
