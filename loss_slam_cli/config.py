@@ -69,6 +69,7 @@ class SegmentConfig:
     niter: int = 300
     nredo: int = 10
     seed: int = 0
+    kmeans_init: str = "random"  # random: faiss' own restarts (paper) | kmeans++: greedy k-means++ seeds per restart
     threads: int = 1  # FAISS OpenMP threads (fixed, so results do not depend on the machine)
     saliency_threshold: float = 0.11
     erosion_kernel: int = 7
@@ -185,6 +186,7 @@ class SimConfig:
     camera_height: float = 0.7  # m
     image_noise: float = 2.0  # std of the RGB noise, 8-bit levels
     max_range: float = 6.0  # m; depth farther than this is a hole
+    workers: int = 0  # rendering processes; 0 = up to 2 on runs of 32+ keyframes (the output is the same)
 
 
 @dataclass

@@ -14,7 +14,8 @@ import pytest
 from loss_slam_cli.config import SimConfig
 from loss_slam_cli.datasets import open_sequence
 from loss_slam_cli.detections import read_detections
-from loss_slam_cli.sim.generate import FORMATS, SEQUENCE_NAMES, generate, render_frames, robot_trajectory
+from loss_slam_cli.errors import UsageError
+from loss_slam_cli.sim.generate import FORMATS, check_options, SEQUENCE_NAMES, generate, render_frames, robot_trajectory
 from loss_slam_cli.sim.render import default_intrinsics
 from loss_slam_cli.sim.world import make_world, read_world
 from loss_slam_cli.trajectory import read_tum
@@ -111,13 +112,36 @@ def test_one_line_errors(tmp_path):
     out = tmp_path / "w"
     out.mkdir()
     (out / "keep.txt").write_text("x")
-    for args in (["--frames", "4"], ["--format", "avi"], ["--frames", "1"], ["--objects", "70"]):
+    for args in (["--frames", "4"], ["--format", "avi"]):
         r = run_cli("sim", str(out), "--width", "32", "--height", "24", *args)
         assert r.returncode == 2, (args, r.stderr)
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    for bad in (dict(frames=1), dict(loops=0), dict(width=8), dict(odom_noise=-1.0), dict(workers=-1)):
+        with pytest.raises(UsageError):
+            check_options(SimConfig(**bad))
+    with pytest.raises(UsageError):
+        generate(tmp_path / "crowded", SimConfig(objects=70, frames=3))
     assert (out / "keep.txt").is_file()
     assert [p.name for p in tmp_path.iterdir()] == ["w"]  # no temporary folder left behind
     r = run_cli("sim", str(out), "--force", "--frames", "3", "--width", "32", "--height", "24", "--objects", "10")
     assert r.returncode == 0, r.stderr
     assert not (out / "keep.txt").exists() and (out / "rgb.txt").is_file()
     assert [p.name for p in tmp_path.iterdir()] == ["w"]
+
+
+def test_output_does_not_depend_on_the_number_of_render_processes(tmp_path):
+    from loss_slam_cli.sim.keyframes import render_keyframe
+    from loss_slam_cli.sim.generate import render_params
+
+    base = dict(seed=8, frames=8, width=64, height=48, objects=10)
+    one = digest(generate(tmp_path / "one", SimConfig(workers=1, **base)).out)
+    two = digest(generate(tmp_path / "two", SimConfig(workers=2, **base)).out)
+    assert one == two
+    # any keyframe can be rendered alone
+    cfg = SimConfig(**base)
+    world = make_world(cfg.seed, cfg.objects)
+    gt = robot_trajectory(world, cfg)
+    K = default_intrinsics(64, 48)
+    frames = list(render_frames(world, gt, K, cfg, None))
+    rgb, depth, _ = render_keyframe(world, gt.poses()[5], K, 64, 48, cfg.seed, 5, render_params(cfg))
+    assert np.array_equal(rgb, frames[5].rgb) and np.array_equal(depth, frames[5].depth, equal_nan=True)

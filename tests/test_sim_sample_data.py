@@ -9,7 +9,8 @@ import pytest
 
 from loss_slam_cli.config import SimConfig
 from loss_slam_cli.datasets import open_sequence
-from loss_slam_cli.sim.generate import render_frames, robot_trajectory, world_document
+from loss_slam_cli.sim.generate import render_params, robot_trajectory, world_document
+from loss_slam_cli.sim.keyframes import render_keyframe
 from loss_slam_cli.sim.render import cast, default_intrinsics
 from loss_slam_cli.sim.world import make_world
 from loss_slam_cli.sim.noisy_odometry import add_odometry_noise
@@ -47,9 +48,11 @@ def test_sample_is_what_the_renderer_makes_now():
     assert np.allclose(read_tum(SAMPLE / "odometry.txt").positions, odom.positions, atol=1e-8)
     seq = open_sequence(SAMPLE)
     assert len(seq) == cfg.frames
-    for i, frame in zip(range(3), render_frames(world, gt, K, cfg, None)):  # noise is sequential: the first frames
+    params = render_params(cfg)
+    for i in (0, cfg.frames // 2, cfg.frames - 1):  # every keyframe has its own noise stream: any can be checked
+        rgb, depth, _ = render_keyframe(world, gt.poses()[i], K, cfg.width, cfg.height, cfg.seed, i, params)
         stored = seq[i]
-        assert np.array_equal(stored.rgb, frame.rgb)
-        assert np.array_equal(stored.depth, frame.depth, equal_nan=True)
+        assert np.array_equal(stored.rgb, rgb)
+        assert np.array_equal(stored.depth, depth, equal_nan=True)
         mask = cv2.imread(str(SAMPLE / f"masks/{i:06d}.png"), cv2.IMREAD_UNCHANGED)
         assert np.array_equal(mask, cast(world, gt.poses()[i], K, cfg.width, cfg.height).owner)
