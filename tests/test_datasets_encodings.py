@@ -167,3 +167,21 @@ def test_ros1_payload_in_a_cdr_labelled_mcap_channel(tmp_path):
             np.testing.assert_array_equal(frame.rgb, data.rgb[i])
             np.testing.assert_array_equal(frame.depth, data.depth[i])
             assert frame.timestamp == pytest.approx(data.stamps[i], abs=1e-9)
+
+
+def test_header_stamps_win_over_receive_time_unless_zero(tmp_path):
+    """Frames are ordered by header stamp (received out of order here); a zero stamp falls back to receive time."""
+    data = synthetic(n=4, seed=9)
+    path = tmp_path / "stamps.bag"
+    received = data.stamps[0] + 10.0 + np.arange(4)  # receive times far from the header stamps, reversed order below
+    with message_writer(path, "rosbag1") as add:
+        for k, i in enumerate([3, 2, 1, 0]):
+            stamp = 0.0 if i == 0 else data.stamps[i]
+            add("/cam/rgb/camera_info", rm.CAMERA_INFO, rm.camera_info_fields(stamp, "c", K, 32, 24), received[k])
+            add("/cam/rgb/image", rm.IMAGE, rm.image_fields(stamp, "c", data.rgb[i], "rgb8"), received[k])
+            add("/cam/depth/image", rm.IMAGE, rm.depth_image_fields(stamp, "c", data.depth[i], "32FC1"), received[k])
+    with open_sequence(path) as seq:
+        assert len(seq) == 4
+        np.testing.assert_allclose(seq.timestamps, np.r_[data.stamps[1:], received[3]], atol=1e-9)
+        np.testing.assert_array_equal(seq[0].rgb, data.rgb[1])
+        np.testing.assert_array_equal(seq[3].rgb, data.rgb[0])  # the zero-stamped frame, received last

@@ -7,7 +7,7 @@ schema decides, because some writers (e.g. robocodec) label ROS1 payloads as cdr
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -93,15 +93,17 @@ class McapSource(MessageSource):
         return channels, schemas, counts
 
     def raw_messages(
-        self, topic: str, start_ns: int | None = None, stop_ns: int | None = None
-    ) -> Iterator[tuple[int, bytes | memoryview]]:
+        self, topics: Collection[str], start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[tuple[str, int, bytes | memoryview]]:
         try:
-            for _, _, message in self._reader.iter_messages(topics=[topic], starting_at=start_ns, ending_before=stop_ns):
-                yield message.log_time, message.data
+            for _, channel, message in self._reader.iter_messages(topics=list(topics), starting_at=start_ns, ending_before=stop_ns):
+                yield channel.topic, message.log_time, message.data
         except GeneratorExit:
             raise
         except Exception as exc:
-            raise InputError(self.path, f"cannot read topic {topic} ({type(exc).__name__}: {exception_text(exc)}); truncated or corrupt MCAP?") from None
+            raise InputError(
+                self.path, f"cannot read {', '.join(topics)} ({type(exc).__name__}: {exception_text(exc)}); truncated or corrupt MCAP?"
+            ) from None
 
     def _decoder(self, topic: str) -> Callable[[bytes | memoryview], Any]:
         decoder = self._decoders.get(topic)

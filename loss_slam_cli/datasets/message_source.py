@@ -8,7 +8,7 @@ synchronisation, frames) is shared by `ros_sequence.RosSequence`.
 from __future__ import annotations
 
 import abc
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,9 +54,9 @@ class MessageSource(abc.ABC):
 
     @abc.abstractmethod
     def raw_messages(
-        self, topic: str, start_ns: int | None = None, stop_ns: int | None = None
-    ) -> Iterator[tuple[int, bytes | memoryview]]:
-        """(receive time ns, serialised message) of `topic` with start_ns <= time < stop_ns, in time order."""
+        self, topics: Collection[str], start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[tuple[str, int, bytes | memoryview]]:
+        """(topic, receive time ns, serialised message) of `topics`, start_ns <= time < stop_ns, in time order."""
 
     @abc.abstractmethod
     def decode(self, topic: str, raw: bytes | memoryview) -> Any:
@@ -69,51 +69,58 @@ class MessageSource(abc.ABC):
         return InputError(self.path, f"topic {topic}: {problem}")
 
     def first_message(self, topic: str) -> Any | None:
-        messages = self.raw_messages(topic)
+        messages = self.raw_messages([topic])
         try:
-            for _, raw in messages:
+            for _, _, raw in messages:
                 return self.decode(topic, raw)
         finally:
             messages.close()  # type: ignore[attr-defined]
         return None
 
     def decoded_messages(self, topic: str) -> Iterator[tuple[int, Any]]:
-        for log_ns, raw in self.raw_messages(topic):
+        for _, log_ns, raw in self.raw_messages([topic]):
             yield log_ns, self.decode(topic, raw)
 
     def message_at(self, topic: str, log_ns: int, ordinal: int) -> Any:
         """The `ordinal`-th message of `topic` received at `log_ns` (an index entry)."""
-        for k, (_, raw) in enumerate(self.raw_messages(topic, log_ns, log_ns + 1)):
+        for k, (_, _, raw) in enumerate(self.raw_messages([topic], log_ns, log_ns + 1)):
             if k == ordinal:
                 return self.decode(topic, raw)
         raise self.error(topic, f"message at receive time {log_ns} ns is missing (file changed since it was opened?)")
 
-    def index(self, topic: str) -> MessageIndex:
-        """Stamps of every message of `topic`, read from the raw header when possible (no decoding)."""
-        info = self.topics[topic]
-        fast = info.msgtype in HEADER_FIRST_TYPES
-        log_times: list[int] = []
-        ordinals: list[int] = []
-        stamps: list[float] = []
-        previous, ordinal = None, 0
-        for log_ns, raw in self.raw_messages(topic):
-            ordinal = ordinal + 1 if log_ns == previous else 0
-            previous = log_ns
-            stamp: float | None = None
-            if fast:
-                try:
-                    stamp_ns = raw_header_stamp_ns(raw, info.serialization)
-                    stamp = None if stamp_ns is None else nanoseconds_to_seconds(stamp_ns)
-                except MessageError:
-                    fast = False  # e.g. an XCDR2 encapsulation: decode this topic's messages instead
-            if not fast:
-                stamp = header_stamp(self.decode(topic, raw))
-            log_times.append(log_ns)
-            ordinals.append(ordinal)
-            stamps.append(nanoseconds_to_seconds(log_ns) if stamp is None else stamp)
-        order = np.argsort(np.array(stamps, dtype=np.float64), kind="stable")
+
+class StampIndexer:
+    """Builds the MessageIndex of one topic from its raw messages, fed in receive-time order.
+
+    Stamps are read from the raw header (12 bytes, no decoding) for header-first types.
+    """
+
+    def __init__(self, source: MessageSource, topic: str):
+        self.source, self.topic = source, topic
+        self.serialization = source.topics[topic].serialization
+        self.fast = source.topics[topic].msgtype in HEADER_FIRST_TYPES
+        self.log_times: list[int] = []
+        self.ordinals: list[int] = []
+        self.stamps: list[float] = []
+
+    def add(self, log_ns: int, raw: bytes | memoryview) -> None:
+        same_time = bool(self.log_times) and self.log_times[-1] == log_ns
+        self.ordinals.append(self.ordinals[-1] + 1 if same_time else 0)
+        self.log_times.append(log_ns)
+        stamp: float | None = None
+        if self.fast:
+            try:
+                stamp_ns = raw_header_stamp_ns(raw, self.serialization)
+                stamp = None if stamp_ns is None else nanoseconds_to_seconds(stamp_ns)
+            except MessageError:
+                self.fast = False  # e.g. an XCDR2 encapsulation: decode this topic's messages instead
+        if not self.fast:
+            stamp = header_stamp(self.source.decode(self.topic, raw))
+        self.stamps.append(nanoseconds_to_seconds(log_ns) if stamp is None else stamp)
+
+    def build(self) -> MessageIndex:
+        stamps = np.array(self.stamps, dtype=np.float64)
+        order = np.argsort(stamps, kind="stable")
         return MessageIndex(
-            np.array(log_times, dtype=np.int64)[order],
-            np.array(ordinals, dtype=np.int64)[order],
-            np.array(stamps, dtype=np.float64)[order],
+            np.array(self.log_times, dtype=np.int64)[order], np.array(self.ordinals, dtype=np.int64)[order], stamps[order]
         )

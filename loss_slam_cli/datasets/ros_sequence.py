@@ -13,9 +13,10 @@ import numpy as np
 
 from loss_slam_cli.config import DatasetConfig
 from loss_slam_cli.datasets.intrinsics import GIVEN_INTRINSICS, intrinsics_from_values
-from loss_slam_cli.datasets.message_source import MessageIndex, MessageSource
+from loss_slam_cli.datasets.message_source import MessageIndex, MessageSource, StampIndexer
 from loss_slam_cli.datasets.ros_messages import (
     TF_MESSAGE,
+    TRANSFORM_STAMPED,
     MessageError,
     camera_matrix,
     decode_depth,
@@ -58,8 +59,22 @@ class RosSequence(Sequence):
         source = self.source
         self.topics: TopicChoice = choose_topics(source, cfg)
         rgb, depth = self.topics.rgb, self.topics.depth
-        self._rgb: MessageIndex = source.index(rgb)
-        self._depth: MessageIndex = source.index(depth)
+        pose_topics = {t for t in (self.topics.groundtruth, self.topics.odometry) if t is not None}
+        info_topic = None if cfg.intrinsics else self.topics.camera_info
+        # One pass over every topic used: images are indexed, the small messages kept raw.
+        indexers = {t: StampIndexer(source, t) for t in (rgb, depth)}
+        pose_messages: dict[str, list[tuple[int, bytes]]] = {t: [] for t in pose_topics}
+        first_info: bytes | None = None
+        wanted = {rgb, depth, *pose_topics} | ({info_topic} if info_topic else set())
+        for topic, log_ns, raw in source.raw_messages(sorted(wanted)):
+            if topic in indexers:
+                indexers[topic].add(log_ns, raw)
+            if topic in pose_messages:
+                pose_messages[topic].append((log_ns, bytes(raw)))
+            if topic == info_topic and first_info is None:
+                first_info = bytes(raw)
+        self._rgb: MessageIndex = indexers[rgb].build()
+        self._depth: MessageIndex = indexers[depth].build()
         if len(self._rgb.stamps) == 0 or len(self._depth.stamps) == 0:
             empty = rgb if len(self._rgb.stamps) == 0 else depth
             raise source.error(empty, "has no messages")
@@ -74,16 +89,17 @@ class RosSequence(Sequence):
         self._pairs = pairs
         self._tolerance = cfg.sync_tolerance
         self._stamps = self._rgb.stamps[pairs[:, 0]]
-        self._K, self.intrinsics_source = self._intrinsics(cfg)
-        self._groundtruth = self._pose_stream(self.topics.groundtruth, cfg.groundtruth_frames, "groundtruth")
-        self._odometry = self._pose_stream(self.topics.odometry, cfg.odometry_frames, "odometry")
+        self._K, self.intrinsics_source = self._intrinsics(cfg, first_info)
+        gt, odo = self.topics.groundtruth, self.topics.odometry
+        self._groundtruth = self._pose_stream(gt, pose_messages.get(gt, []), cfg.groundtruth_frames, "groundtruth")
+        self._odometry = self._pose_stream(odo, pose_messages.get(odo, []), cfg.odometry_frames, "odometry")
         self._frame_odometry = (
             poses_at(self._odometry, self._stamps, cfg.sync_tolerance) if self._odometry is not None else None
         )
         first = self._load(0)
         self._size = (first.rgb.shape[1], first.rgb.shape[0])
 
-    def _intrinsics(self, cfg: DatasetConfig) -> tuple[np.ndarray, str]:
+    def _intrinsics(self, cfg: DatasetConfig, first_info: bytes | None) -> tuple[np.ndarray, str]:
         if cfg.intrinsics:
             return intrinsics_from_values(cfg.intrinsics), GIVEN_INTRINSICS
         topic = self.topics.camera_info
@@ -91,16 +107,15 @@ class RosSequence(Sequence):
             raise InputError(
                 self.source.path, f"no sensor_msgs/CameraInfo topic for {self.topics.rgb}; pass --intrinsics fx,fy,cx,cy"
             )
-        msg = self.source.first_message(topic)
-        if msg is None:
+        if first_info is None:
             raise self.source.error(topic, "has no messages; pass --intrinsics fx,fy,cx,cy")
         try:
-            return camera_matrix(msg), topic
+            return camera_matrix(self.source.decode(topic, first_info)), topic
         except (MessageError, AttributeError, ValueError) as exc:
             raise self.source.error(topic, str(exc)) from None
 
-    def _pose_stream(self, topic: str | None, frames: str, role: str) -> Trajectory | None:
-        """All poses of an Odometry / PoseStamped / ... topic, or of one parent->child pair of a /tf topic."""
+    def _pose_stream(self, topic: str | None, messages: list[tuple[int, bytes]], frames: str, role: str) -> Trajectory | None:
+        """All poses of an Odometry / PoseStamped / ... topic, or of one parent->child pair of a tf topic."""
         if topic is None:
             return None
         source = self.source
@@ -111,31 +126,32 @@ class RosSequence(Sequence):
         option = f"--{role}-frames"
         wanted = _frames_option(frames, option) if frames else None
         seen: set[tuple[str, str]] = set()
+
+        def add(stamped: Any, pose_type: str, log_ns: int) -> None:
+            t, q = decode_pose(stamped, pose_type)
+            stamp = header_stamp(stamped)
+            stamps.append(nanoseconds_to_seconds(log_ns) if stamp is None else stamp)
+            positions.append(t)
+            quaternions.append(q)
+
         try:
-            for log_ns, msg in source.decoded_messages(topic):
-                if msgtype == TF_MESSAGE:
-                    for parent, child, transform in tf_transforms(msg):
-                        seen.add((parent, child))
-                        if (parent, child) == wanted:
-                            t, q = decode_pose(transform, "geometry_msgs/msg/TransformStamped")
-                            stamp = header_stamp(transform)
-                            stamps.append(nanoseconds_to_seconds(log_ns) if stamp is None else stamp)
-                            positions.append(t)
-                            quaternions.append(q)
+            for log_ns, raw in messages:
+                msg = source.decode(topic, raw)
+                if msgtype != TF_MESSAGE:
+                    add(msg, msgtype, log_ns)
                     continue
-                t, q = decode_pose(msg, msgtype)
-                stamp = header_stamp(msg)
-                stamps.append(nanoseconds_to_seconds(log_ns) if stamp is None else stamp)
-                positions.append(t)
-                quaternions.append(q)
+                for parent, child, transform in tf_transforms(msg):
+                    seen.add((parent, child))
+                    if (parent, child) == wanted:
+                        add(transform, TRANSFORM_STAMPED, log_ns)
         except (MessageError, AttributeError) as exc:
             raise source.error(topic, str(exc)) from None
         if msgtype == TF_MESSAGE and wanted is None:
             pairs = "  ".join(f"{option} {p},{c}" for p, c in sorted(seen)) or "(it holds no transforms)"
             raise UsageError(f"{source.path}: {topic} is a tf topic, choose a transform: {pairs}")
         if not stamps:
-            what = f"no {wanted[0]} -> {wanted[1]} transform (it has: {', '.join(f'{p},{c}' for p, c in sorted(seen))})" if wanted else "no messages"
-            raise source.error(topic, what)
+            held = ", ".join(f"{p},{c}" for p, c in sorted(seen))
+            raise source.error(topic, f"no {wanted[0]},{wanted[1]} transform (it has: {held})" if wanted else "has no messages")
         order = np.argsort(np.array(stamps), kind="stable")
         return Trajectory(np.array(stamps)[order], np.array(positions)[order], np.array(quaternions)[order])
 

@@ -7,7 +7,7 @@ choose).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -75,15 +75,18 @@ class RosbagSource(MessageSource):
             self.topics[name] = TopicInfo(name, msgtype, info.msgcount, serialization)
 
     def raw_messages(
-        self, topic: str, start_ns: int | None = None, stop_ns: int | None = None
-    ) -> Iterator[tuple[int, bytes | memoryview]]:
+        self, topics: Collection[str], start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[tuple[str, int, bytes | memoryview]]:
+        connections = [c for t in topics for c in self._connections[t]]
         try:
-            for _, log_ns, raw in self._reader.messages(self._connections[topic], start=start_ns, stop=stop_ns):
-                yield log_ns, raw
+            for connection, log_ns, raw in self._reader.messages(connections, start=start_ns, stop=stop_ns):
+                yield connection.topic, log_ns, raw
         except GeneratorExit:
             raise
         except Exception as exc:
-            raise InputError(self.path, f"cannot read topic {topic} ({type(exc).__name__}: {exception_text(exc)}); truncated or corrupt bag?") from None
+            raise InputError(
+                self.path, f"cannot read {', '.join(topics)} ({type(exc).__name__}: {exception_text(exc)}); truncated or corrupt bag?"
+            ) from None
 
     def decode(self, topic: str, raw: bytes | memoryview) -> Any:
         try:
