@@ -19,7 +19,7 @@ from loss_slam_cli.errors import UsageError
 DEFAULT_ENCODER = "dino_vits8"
 
 # Modules whose import registers encoders. Add yours here.
-ENCODER_MODULES = ["loss_slam_cli.encoder.dino"]
+ENCODER_MODULES = ["loss_slam_cli.encoder.dino", "loss_slam_cli.encoder.classic", "loss_slam_cli.encoder.shipped"]
 
 EncoderFactory = Callable[[ExtractConfig], Encoder]
 PresetSource = Presets | Callable[[ExtractConfig], Presets]  # a callable may look at the config (e.g. the weights)

@@ -1,0 +1,306 @@
+"""Encoders side by side on sim worlds none of them was trained on (bench/results/encoder.json).
+
+    python bench/encoder.py                      # the shipped tiny_dino, classic, a random ViT, raw patches
+    python bench/encoder.py --tiny my_vit.pth    # another train-encoder model in the tiny_dino slot
+    python bench/encoder.py --worlds 3 --frames 3 --presets fast   # quicker
+
+Frames are rendered at 640x480 from worlds of seeds BENCH_SEEDS (train-encoder's model saw seeds 1000+).
+Per encoder and preset:
+(a) recall: the share of ground-truth objects with >= 2,000 visible pixels that `segment` (paper settings)
+    returns as a detection with IoU >= 0.5 at load size; precision: the share of detections that match one;
+(b) ROC AUC of cosine similarity between object embeddings, pairs from different frames of one world,
+    positive when both objects have the same appearance (texture): (b1) the mean descriptor inside each
+    ground-truth mask (segmentation-independent, as the issue measured); (b2) the pipeline's latent (the
+    k-means centroid of the detection's cluster) of each matched detection.
+(c) the end-to-end noise sweep is bench/slam's job once `slam` runs on these features (see the JSON).
+`raw_patches` (8x8 RGB patches, ImageNet-normalised) has no saliency of its own: it borrows classic's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from loss_slam_cli.atomic import write_text_atomic  # noqa: E402
+from loss_slam_cli.config import ExtractConfig, SegmentConfig  # noqa: E402
+from loss_slam_cli.encoder.base import DenseFeatures  # noqa: E402
+from loss_slam_cli.encoder.classic import (  # noqa: E402
+    CLASSIC_PRESETS, ClassicEncoder, ClassicParams, grid_shape, resize_to_load_size,
+)
+from loss_slam_cli.encoder.dino import DenseSettings, ViTDenseEncoder  # noqa: E402
+from loss_slam_cli.encoder.presets import apply_preset  # noqa: E402
+from loss_slam_cli.encoder.shipped import build_tiny_dino, tiny_dino_presets  # noqa: E402
+from loss_slam_cli.encoder.store import FrameFeatures  # noqa: E402
+from loss_slam_cli.encoder.vit import VisionTransformer  # noqa: E402
+from loss_slam_cli.segment.open_set import segment_frame  # noqa: E402
+from loss_slam_cli.segment.presets import apply_preset as segment_preset  # noqa: E402
+from loss_slam_cli.sim.path import loop_trajectory  # noqa: E402
+from loss_slam_cli.sim.render import default_intrinsics, render  # noqa: E402
+from loss_slam_cli.sim.world import make_world  # noqa: E402
+
+BENCH_SEEDS = (11, 22, 33, 44, 55, 66)
+WIDTH, HEIGHT = 640, 480
+MIN_VISIBLE_PX = 2000
+IOU_MATCH = 0.5
+
+
+@dataclass
+class BenchFrame:
+    world: int
+    index: int
+    rgb: np.ndarray
+    depth: np.ndarray
+    ids: np.ndarray
+    K: np.ndarray
+    appearance: dict[int, int]  # object id -> appearance id
+
+
+def render_frames(seeds: tuple[int, ...], per_world: int) -> list[BenchFrame]:
+    K = default_intrinsics(WIDTH, HEIGHT)
+    out = []
+    for seed in seeds:
+        world = make_world(seed)
+        app = {o.id: o.appearance_id for o in world.objects}
+        poses = loop_trajectory(max(per_world, 2), loops=1).poses()[:per_world]
+        for i, T in enumerate(poses):
+            rgb, depth, ids = render(world, T, K, WIDTH, HEIGHT, np.random.default_rng([seed, i]))
+            out.append(BenchFrame(seed, i, rgb, depth, ids, K, app))
+    return out
+
+
+class RawPatchEncoder:
+    """The plainest descriptor: a patch's own pixels (8x8x3, ImageNet-normalised), with classic's saliency."""
+
+    def __init__(self, load_size: int, stride: int, patch: int = 8):
+        self.name = "raw_patches"
+        self.load_size, self.stride, self.patch = load_size, stride, patch
+        self._saliency = ClassicEncoder(ClassicParams(load_size=load_size, stride=stride))
+
+    def describe(self) -> dict[str, Any]:
+        return {"encoder": self.name, "load_size": self.load_size, "stride": self.stride, "patch_size": self.patch}
+
+    def features(self, rgb: np.ndarray) -> DenseFeatures:
+        img = resize_to_load_size(rgb, self.load_size).astype(np.float32) / 255.0
+        img = (img - np.array([0.485, 0.456, 0.406], np.float32)) / np.array([0.229, 0.224, 0.225], np.float32)
+        t = torch.from_numpy(img).permute(2, 0, 1)[None]
+        cols = torch.nn.functional.unfold(t, self.patch, stride=self.stride)[0].T  # (cells, 3 * p * p)
+        gh, gw = grid_shape(img.shape[0], img.shape[1], self.patch, self.stride)
+        desc = cols.reshape(gh, gw, -1).numpy().astype(np.float32)
+        sal = self._saliency.features(rgb).saliency
+        return DenseFeatures(desc, sal, img.shape[:2], self.patch, self.stride)
+
+
+def tiny_config(preset: str, weights: str) -> ExtractConfig:
+    cfg = ExtractConfig(encoder="tiny_dino", preset=preset, weights=weights, dtype="float32")
+    return apply_preset(cfg, tiny_dino_presets(cfg))
+
+
+def random_vit_like(tiny: ViTDenseEncoder, cfg: ExtractConfig) -> ViTDenseEncoder:
+    torch.manual_seed(0)
+    arch = tiny.model.arch
+    model = VisionTransformer.from_arch(arch)
+    return ViTDenseEncoder("random_vit", model, DenseSettings.from_config(cfg, model), None)
+
+
+def encoders(presets: list[str], tiny_weights: str) -> dict[tuple[str, str], Callable[[], Any]]:
+    out: dict[tuple[str, str], Callable[[], Any]] = {}
+    for p in presets:
+        out[("tiny_dino", p)] = lambda p=p: build_tiny_dino(tiny_config(p, tiny_weights))
+        out[("classic", p)] = lambda p=p: ClassicEncoder(ClassicParams(**CLASSIC_PRESETS[p]))
+        out[("random_vit", p)] = lambda p=p: random_vit_like(build_tiny_dino(tiny_config(p, tiny_weights)),
+                                                              tiny_config(p, tiny_weights))
+        out[("raw_patches", p)] = lambda p=p: RawPatchEncoder(**CLASSIC_PRESETS[p])
+    return out
+
+
+def resize_ids(ids: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    import cv2
+
+    return cv2.resize(ids, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
+
+
+def roc_auc(scores: np.ndarray, positive: np.ndarray) -> float:
+    """Mann-Whitney U / (n+ n-), ties counted half."""
+    from scipy.stats import rankdata
+
+    pos = positive.astype(bool)
+    n_pos, n_neg = int(pos.sum()), int((~pos).sum())
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    ranks = rankdata(scores)
+    return float((ranks[pos].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def pair_auc(items: list[tuple[int, int, int, np.ndarray]]) -> dict[str, float]:
+    """items: (world, frame, appearance, unit vector). Pairs within a world, from different frames."""
+    scores, labels = [], []
+    for i in range(len(items)):
+        wi, fi, ai, vi = items[i]
+        for j in range(i + 1, len(items)):
+            wj, fj, aj, vj = items[j]
+            if wi != wj or fi == fj:
+                continue
+            scores.append(float(vi @ vj))
+            labels.append(ai == aj)
+    s, lab = np.array(scores), np.array(labels, dtype=bool)
+    return {"auc": roc_auc(s, lab), "pairs": int(len(s)), "positive_pairs": int(lab.sum()),
+            "mean_cos_same": float(s[lab].mean()) if lab.any() else float("nan"),
+            "mean_cos_different": float(s[~lab].mean()) if (~lab).any() else float("nan")}
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, np.float64)
+    return v / max(float(np.linalg.norm(v)), 1e-12)
+
+
+@dataclass
+class Tally:
+    objects: int = 0
+    recovered: int = 0
+    detections: int = 0
+    matched_detections: int = 0
+    encode_s: list[float] = field(default_factory=list)
+    segment_s: list[float] = field(default_factory=list)
+    gt_items: list = field(default_factory=list)
+    latent_items: list = field(default_factory=list)
+
+
+def evaluate(make: Callable[[], Any], frames: list[BenchFrame], seg_cfg: SegmentConfig) -> dict[str, Any]:
+    enc = make()
+    t = Tally()
+    for fr in frames:
+        t0 = time.perf_counter()
+        f = enc.features(fr.rgb)
+        t.encode_s.append(time.perf_counter() - t0)
+        ff = FrameFeatures(fr.index, float(fr.index), f.descriptors.astype(np.float16), f.saliency,
+                           f.load_shape, f.patch_size, f.stride)
+        t0 = time.perf_counter()
+        dets, dbg = segment_frame(fr.rgb, fr.depth, fr.K, ff, seg_cfg)
+        t.segment_s.append(time.perf_counter() - t0)
+        ids_load = resize_ids(fr.ids, f.load_shape)
+        counts = np.bincount(fr.ids.ravel())
+        visible = [int(o) for o in np.nonzero(counts >= MIN_VISIBLE_PX)[0] if o != 0]
+        kept = [inst for inst, lifted in zip(dbg.instances, dbg.lifted) if lifted]
+        latents = [d.latent for d in dets]
+        t.detections += len(kept)
+        # descriptors as segment sees them: L2-normalised float16 -> float32
+        desc = ff.descriptors.astype(np.float32)
+        desc /= np.maximum(np.linalg.norm(desc, axis=-1, keepdims=True), 1e-12)
+        gh, gw = f.descriptors.shape[:2]
+        cy = np.minimum(np.arange(gh) * f.stride + f.patch_size // 2, f.load_shape[0] - 1)
+        cx = np.minimum(np.arange(gw) * f.stride + f.patch_size // 2, f.load_shape[1] - 1)
+        ids_grid = ids_load[np.ix_(cy, cx)]
+        matched_det = set()
+        for obj in visible:
+            gt = ids_load == obj
+            best, best_k = 0.0, -1
+            for k, inst in enumerate(kept):
+                inter = np.logical_and(gt, inst.mask).sum()
+                iou = inter / max(np.logical_or(gt, inst.mask).sum(), 1)
+                if iou > best:
+                    best, best_k = iou, k
+            t.objects += 1
+            if best >= IOU_MATCH:
+                t.recovered += 1
+                matched_det.add(best_k)
+                t.latent_items.append((fr.world, fr.index, fr.appearance[obj], unit(latents[best_k])))
+            cells = ids_grid == obj
+            if cells.any():
+                t.gt_items.append((fr.world, fr.index, fr.appearance[obj], unit(desc[cells].mean(0))))
+        t.matched_detections += len(matched_det)
+    return {
+        "describe": _jsonable(enc.describe()),
+        "objects": t.objects,
+        "recall": t.recovered / max(t.objects, 1),
+        "detections": t.detections,
+        "precision": t.matched_detections / max(t.detections, 1),
+        "auc_mean_descriptor": pair_auc(t.gt_items),
+        "auc_latent": pair_auc(t.latent_items),
+        "encode_s_median": float(np.median(t.encode_s)),
+        "segment_s_median": float(np.median(t.segment_s)),
+    }
+
+
+def _jsonable(d: Any) -> Any:
+    return json.loads(json.dumps(d, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+def machine() -> dict[str, Any]:
+    return {"platform": platform.platform(), "processor": platform.processor(), "cpu_count": os.cpu_count(),
+            "torch_threads": torch.get_num_threads(), "torch": torch.__version__,
+            "load_average_at_start": os.getloadavg()[0],
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+
+
+def choose(results: dict[str, dict[str, dict[str, Any]]]) -> dict[str, Any]:
+    """Per encoder the preset with the best recall (then AUC); overall, the encoder best on recall x AUC."""
+    best = {}
+    for name, per_preset in results.items():
+        preset, r = max(per_preset.items(), key=lambda kv: (round(kv[1]["recall"], 3), kv[1]["auc_mean_descriptor"]["auc"]))
+        best[name] = {"preset": preset, "recall": r["recall"], "auc_mean_descriptor": r["auc_mean_descriptor"]["auc"],
+                      "auc_latent": r["auc_latent"]["auc"], "precision": r["precision"],
+                      "encode_s_median": r["encode_s_median"]}
+    shippable = {k: v for k, v in best.items() if k in ("tiny_dino", "classic")}
+    default = max(shippable, key=lambda k: shippable[k]["recall"] * np.nan_to_num(shippable[k]["auc_latent"]))
+    return {"per_encoder": best, "offline_default": default,
+            "rule": "offline default = the shippable encoder (tiny_dino | classic) with the larger recall x latent AUC"}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--worlds", type=int, default=len(BENCH_SEEDS))
+    ap.add_argument("--frames", type=int, default=5, help="frames per world")
+    ap.add_argument("--presets", default="paper,fast")
+    ap.add_argument("--encoders", default="tiny_dino,classic,random_vit,raw_patches")
+    ap.add_argument("--tiny", default="", help="weights for the tiny_dino slot (default: the shipped model)")
+    ap.add_argument("--segment-preset", default="paper")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "encoder.json"))
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    seeds = BENCH_SEEDS[: args.worlds]
+    t0 = time.time()
+    frames = render_frames(seeds, args.frames)
+    seg_cfg = segment_preset(SegmentConfig(preset=args.segment_preset))
+    wanted = args.encoders.split(",")
+    results: dict[str, dict[str, dict[str, Any]]] = {}
+    for (name, preset), make in encoders(args.presets.split(","), args.tiny).items():
+        if name not in wanted:
+            continue
+        r = evaluate(make, frames, seg_cfg)
+        results.setdefault(name, {})[preset] = r
+        print(f"{name:12s} {preset:6s} recall {r['recall']:.3f}  precision {r['precision']:.3f}  "
+              f"AUC(mean desc) {r['auc_mean_descriptor']['auc']:.3f}  AUC(latent) {r['auc_latent']['auc']:.3f}  "
+              f"encode {r['encode_s_median']:.2f}s  segment {r['segment_s_median']:.2f}s", flush=True)
+    report = {
+        "bench": "encoder",
+        "machine": machine(),
+        "setup": {"world_seeds": list(seeds), "frames_per_world": args.frames, "image": [WIDTH, HEIGHT],
+                  "min_visible_px": MIN_VISIBLE_PX, "iou_match": IOU_MATCH, "segment_preset": args.segment_preset,
+                  "tiny_weights": args.tiny or "shipped loss_slam_cli/models/tiny_dino.pth",
+                  "goals": {"recall": 0.8, "auc": 0.95}},
+        "results": results,
+        "choice": choose(results) if {"tiny_dino", "classic"} <= set(results) else None,
+        "end_to_end_noise_sweep": "not measured here: see bench/slam (needs slam on these encoders' features)",
+        "wall_seconds": round(time.time() - t0, 1),
+    }
+    write_text_atomic(args.out, json.dumps(report, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

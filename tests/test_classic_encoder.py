@@ -1,0 +1,102 @@
+"""The `classic` encoder: shapes, determinism, and that its descriptors tell textures apart."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from loss_slam_cli.config import ExtractConfig
+from loss_slam_cli.encoder.classic import ClassicEncoder, ClassicParams, spectral_residual
+from loss_slam_cli.encoder.registry import build_encoder, encoder_names
+from loss_slam_cli.errors import UsageError
+
+
+def stripes(h: int, w: int, period: int, c0, c1, vertical: bool = False) -> np.ndarray:
+    idx = np.arange(w if vertical else h) // (period // 2) % 2
+    line = np.where(idx[:, None] == 1, np.array(c1, np.uint8), np.array(c0, np.uint8))
+    img = np.broadcast_to(line[None, :, :], (h, w, 3)) if vertical else np.broadcast_to(line[:, None, :], (h, w, 3))
+    return np.ascontiguousarray(img)
+
+
+def checker(h: int, w: int, period: int, c0, c1) -> np.ndarray:
+    yy, xx = np.indices((h, w))
+    sel = ((yy // period + xx // period) % 2).astype(bool)
+    return np.where(sel[..., None], np.array(c1, np.uint8), np.array(c0, np.uint8))
+
+
+def mean_descriptor(enc: ClassicEncoder, rgb: np.ndarray) -> np.ndarray:
+    d = enc.features(rgb).descriptors
+    m = d.reshape(-1, d.shape[-1]).mean(0)
+    return m / np.linalg.norm(m)
+
+
+@pytest.mark.parametrize("shape,stride", [((120, 160), 4), ((96, 200), 8), ((64, 64), 2)])
+def test_shapes_follow_the_load_size_patch_and_stride(shape, stride):
+    enc = ClassicEncoder(ClassicParams(load_size=min(shape), stride=stride))
+    rng = np.random.default_rng(0)
+    f = enc.features(rng.integers(0, 255, shape + (3,), dtype=np.uint8))
+    gh, gw = 1 + (shape[0] - 8) // stride, 1 + (shape[1] - 8) // stride
+    assert f.descriptors.shape[:2] == (gh, gw) and f.saliency.shape == (gh, gw)
+    assert f.load_shape == shape and f.patch_size == 8 and f.stride == stride
+    assert f.descriptors.dtype == np.float32
+    assert np.allclose(np.linalg.norm(f.descriptors, axis=-1), 1.0, atol=1e-5)
+    assert 0.0 <= f.saliency.min() and f.saliency.max() <= 1.0
+
+
+def test_resizes_the_smaller_side_to_the_load_size():
+    f = ClassicEncoder(ClassicParams(load_size=60, stride=4)).features(np.zeros((120, 200, 3), np.uint8))
+    assert f.load_shape == (60, 100)
+
+
+def test_deterministic():
+    rgb = np.random.default_rng(1).integers(0, 255, (90, 120, 3), dtype=np.uint8)
+    a, b = ClassicEncoder().features(rgb), ClassicEncoder().features(rgb)
+    assert np.array_equal(a.descriptors, b.descriptors) and np.array_equal(a.saliency, b.saliency)
+
+
+def test_two_crops_of_one_texture_are_closer_than_two_different_textures():
+    enc = ClassicEncoder(ClassicParams(load_size=96, stride=4))
+    red_green = checker(192, 256, 12, (200, 30, 30), (30, 180, 40))
+    blue_yellow_stripes = stripes(192, 256, 10, (30, 40, 200), (220, 210, 40))
+    same_a = mean_descriptor(enc, red_green[:96, :128])
+    same_b = mean_descriptor(enc, red_green[90:, 120:])
+    other = mean_descriptor(enc, blue_yellow_stripes[:96, :128])
+    same = float(same_a @ same_b)
+    different = max(float(same_a @ other), float(same_b @ other))
+    assert same > 0.98
+    assert same - different > 0.2
+
+
+def test_the_same_colours_in_another_texture_are_told_apart_by_the_gradients():
+    enc = ClassicEncoder(ClassicParams(load_size=96, stride=4))
+    c0, c1 = (200, 30, 30), (30, 180, 40)
+    horizontal = mean_descriptor(enc, stripes(96, 128, 12, c0, c1))
+    vertical = mean_descriptor(enc, stripes(96, 128, 12, c0, c1, vertical=True))
+    again = mean_descriptor(enc, stripes(96, 128, 12, c0, c1)[:, ::-1].copy())
+    assert float(horizontal @ again) > float(horizontal @ vertical) + 0.02
+
+
+def test_saliency_marks_an_object_that_differs_from_the_border():
+    img = np.full((120, 160, 3), 128, np.uint8)
+    img[40:80, 60:100] = (220, 40, 40)
+    f = ClassicEncoder(ClassicParams(load_size=120, stride=4)).features(img)
+    gh, gw = f.saliency.shape
+    inside = f.saliency[gh * 45 // 120 : gh * 75 // 120, gw * 65 // 160 : gw * 95 // 160].mean()
+    outside = np.concatenate([f.saliency[:3].ravel(), f.saliency[-3:].ravel()]).mean()
+    assert inside > 0.5 > 0.1 > outside
+
+
+def test_spectral_residual_is_finite_and_sized():
+    gray = np.random.default_rng(2).random((50, 70)).astype(np.float32)
+    s = spectral_residual(gray, (12, 17))
+    assert s.shape == (12, 17) and np.isfinite(s).all()
+
+
+def test_registered_for_extract_with_presets():
+    assert "classic" in encoder_names()
+    enc = build_encoder(ExtractConfig(encoder="classic", preset="fast"))
+    assert enc.describe()["stride"] == 8
+    enc = build_encoder(ExtractConfig(encoder="classic", preset="paper", stride=2, load_size=100))
+    assert enc.describe()["stride"] == 2 and enc.describe()["load_size"] == 100
+    with pytest.raises(UsageError):
+        build_encoder(ExtractConfig(encoder="classic", stride=9))
