@@ -95,6 +95,7 @@ class SlamResult:
     gate_counts: GateCounts
     stage_seconds: dict[str, float]
     keyframe_seconds: np.ndarray  # wall time of each kept keyframe
+    keyframe_cpu_seconds: np.ndarray  # CPU time of this process for each kept keyframe (robust on a busy machine)
     n_factors: int
 
     def association_counts(self) -> dict[str, int]:
@@ -135,6 +136,7 @@ def run_keyframe_loop(
     observations: list[Observation] = []
     stage = dict.fromkeys(STAGES, 0.0)
     keyframe_seconds: list[float] = []
+    keyframe_cpu_seconds: list[float] = []
     valid_stamps = odometry.timestamps[odometry.valid]
     nominal_dt = float(np.median(np.diff(valid_stamps))) if len(valid_stamps) > 1 else 1.0
     prior = prior_model(params.prior_sigma)
@@ -147,7 +149,7 @@ def run_keyframe_loop(
             if progress:
                 progress(f + 1, len(lmap))
             continue
-        t_start = time.perf_counter()
+        t_start, c_start = time.perf_counter(), time.process_time()
         i = len(kept)
         T = odometry.poses[f]
         xk = pose_key(i)
@@ -206,12 +208,14 @@ def run_keyframe_loop(
         t_end = time.perf_counter()
         stage["map_refresh"] += t_end - t_upd
         keyframe_seconds.append(t_end - t_start)
+        keyframe_cpu_seconds.append(time.process_time() - c_start)
         if progress:
             progress(f + 1, len(lmap))
 
     if not kept:
         raise UsageError("no keyframe has odometry: nothing to optimise")
-    return _finish(graph, lmap, frames, odometry, kept, skipped, observations, counts, stage, keyframe_seconds, params.backend)
+    return _finish(graph, lmap, frames, odometry, kept, skipped, observations, counts, stage,
+                   (keyframe_seconds, keyframe_cpu_seconds), params.backend)
 
 
 def _finish(
@@ -224,7 +228,7 @@ def _finish(
     observations: list[Observation],
     counts: GateCounts,
     stage: dict[str, float],
-    keyframe_seconds: list[float],
+    keyframe_times: tuple[list[float], list[float]],
     backend: str,
 ) -> SlamResult:
     t0 = time.perf_counter()
@@ -262,6 +266,7 @@ def _finish(
         observations=observations,
         gate_counts=counts,
         stage_seconds=stage,
-        keyframe_seconds=np.asarray(keyframe_seconds),
+        keyframe_seconds=np.asarray(keyframe_times[0]),
+        keyframe_cpu_seconds=np.asarray(keyframe_times[1]),
         n_factors=graph.n_factors,
     )

@@ -68,6 +68,14 @@ def focal_length(cfg: SlamConfig, detections: DetectionsFile, K: np.ndarray | No
 
 
 def peak_rss_mb() -> float:
+    """This process's peak resident memory. Linux's VmHWM, not ru_maxrss: the latter keeps the parent's
+    peak across fork + exec, so a small child of a big parent would report the parent's memory."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -96,18 +104,27 @@ def resolve_detections(dataset_path: Path, run_dir: Path, cfg: Config, progress:
     return _front_end(dataset_path, run_dir, cfg, progress), "front end (RUN/detections.jsonl)"
 
 
-def timing_summary(result: SlamResult, loop_seconds: float) -> dict[str, Any]:
-    ks = result.keyframe_seconds
-    n = max(1, len(ks) // 10)
-    first, last = float(ks[:n].mean()) if len(ks) else 0.0, float(ks[-n:].mean()) if len(ks) else 0.0
+def _first_last(times: np.ndarray) -> dict[str, float | None]:
+    n = max(1, len(times) // 10)
+    first = float(times[:n].mean()) if len(times) else 0.0
+    last = float(times[-n:].mean()) if len(times) else 0.0
     return {
-        "keyframes_per_second": len(ks) / loop_seconds if loop_seconds > 0 else None,
-        "per_keyframe_ms": {
-            "median": float(np.median(ks) * 1e3) if len(ks) else 0.0,
-            "first_10pct_mean": first * 1e3,
-            "last_10pct_mean": last * 1e3,
-            "last_over_first": last / first if first > 0 else None,
-        },
+        "median": float(np.median(times) * 1e3) if len(times) else 0.0,
+        "first_10pct_mean": first * 1e3,
+        "last_10pct_mean": last * 1e3,
+        "last_over_first": last / first if first > 0 else None,
+    }
+
+
+def timing_summary(result: SlamResult, loop_seconds: float) -> dict[str, Any]:
+    """Speed of the keyframe loop: wall clock, and CPU time of this process (what one free core would do)."""
+    cpu = float(result.keyframe_cpu_seconds.sum())
+    n = len(result.keyframe_seconds)
+    return {
+        "keyframes_per_second": n / loop_seconds if loop_seconds > 0 else None,
+        "keyframes_per_cpu_second": n / cpu if cpu > 0 else None,
+        "per_keyframe_ms": _first_last(result.keyframe_seconds),
+        "per_keyframe_cpu_ms": _first_last(result.keyframe_cpu_seconds),
     }
 
 

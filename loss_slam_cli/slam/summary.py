@@ -14,13 +14,15 @@ def summary_table(report: dict[str, Any], paths: dict[str, Path]) -> Table:
     kf = report["keyframes"]
     skipped = f", {kf['skipped_no_odometry']} skipped (no odometry)" if kf["skipped_no_odometry"] else ""
     table.add_row("keyframes", f"{kf['used']} of {kf['total']}{skipped}")
-    per = report["per_keyframe_ms"]
-    rate = report["keyframes_per_second"]
-    table.add_row(
-        "speed",
-        f"{rate:.0f} keyframes/s, median {per['median']:.2f} ms/keyframe, last 10 % / first 10 %: "
-        f"{per['last_over_first']:.2f}x" if rate and per["last_over_first"] else "-",
-    )
+    per, cpu = report["per_keyframe_ms"], report["per_keyframe_cpu_ms"]
+    rate, cpu_rate = report["keyframes_per_second"], report["keyframes_per_cpu_second"]
+    speed = f"{rate:.0f} keyframes/s" if rate else "-"
+    if cpu_rate:
+        speed += f" ({cpu_rate:.0f} per CPU-second)"
+    speed += f", median {per['median']:.2f} ms/keyframe"
+    if cpu["last_over_first"]:
+        speed += f", last 10 % / first 10 % (CPU): {cpu['last_over_first']:.2f}x"
+    table.add_row("speed", speed)
     table.add_row("peak memory", f"{report['peak_rss_mb']:.0f} MB")
     a = report["associations"]
     table.add_row("landmarks", str(report["landmarks"]))

@@ -1,0 +1,262 @@
+"""Benchmark: the slam back end on a 1,800-keyframe, 20-object sim world with oracle detections.
+
+    python bench/slam.py                 # writes bench/results/slam.json
+    python bench/slam.py --quick         # 600 keyframes, 1 repeat, 1 seed (a smoke run)
+
+Measured, in one run so that ratios compare like with like on a shared machine:
+- speed of each back end (ML, MM, EM, geometric-only EM) at odometry noise x3: each run is a fresh
+  subprocess reading the detections file (as `loss-slam slam` does), so its peak RSS is its own; keyframes/s
+  of the keyframe loop (wall clock and per CPU-second of the process), median per-keyframe time, mean of
+  the last 10 % of keyframes over the first 10 %; medians over REPEATS runs;
+- a cProfile of one EM run (top functions by own time);
+- the noise sweep (experiment.noise_sweep): multipliers 1..5 x seeds, APE RMSE unaligned and SE(3), DA
+  precision / recall, and the goals (EM APE <= 0.3 x odometry at every multiplier, open-set better than
+  geometric-only, DA precision >= 0.98).
+Goals for speed: ML >= 200 keyframes/s, EM >= 50 keyframes/s on 2 cores, last/first 10 % <= 2x, RSS <= 400 MB.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import datetime
+import json
+import os
+import platform
+import pstats
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from loss_slam_cli.atomic import write_text_atomic
+from loss_slam_cli.config import SimConfig, SlamConfig
+from loss_slam_cli.detections import read_detections, write_detections
+from loss_slam_cli.sim.generate import robot_trajectory
+from loss_slam_cli.sim.oracle import DEFAULT_LATENT_DIM, oracle_detections, oracle_header
+from loss_slam_cli.sim.render import default_intrinsics
+from loss_slam_cli.sim.world import make_world
+from loss_slam_cli.trajectory import read_tum, write_tum
+
+WIDTH, HEIGHT = 320, 240
+SPEED_MULTIPLIER = 3.0
+VARIANTS = [("ml", False), ("mm", False), ("em", False), ("em", True)]
+RESULTS = Path(__file__).resolve().parent / "results" / "slam.json"
+
+
+def machine() -> dict:
+    info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "python": sys.version.split()[0], "cpu_count": os.cpu_count(), "numpy": np.__version__,
+            "date": datetime.datetime.now().isoformat(timespec="seconds")}
+    try:
+        import gtsam
+
+        info["gtsam"] = getattr(gtsam, "__version__", "4.x")
+    except ImportError:
+        pass
+    try:
+        import torch
+
+        info["torch_threads"] = torch.get_num_threads()
+    except ImportError:
+        info["torch_threads"] = None
+    if hasattr(os, "sched_getaffinity"):
+        info["cpus_usable"] = len(os.sched_getaffinity(0))
+    if hasattr(os, "getloadavg"):
+        info["load_average_1min_at_start"] = round(os.getloadavg()[0], 2)
+    return info
+
+
+def make_inputs(folder: Path, frames: int, objects: int, seed: int) -> tuple[Path, Path]:
+    """The world's ground truth and oracle detections (geometric visibility: no rendering needed)."""
+    world = make_world(seed, objects)
+    gt = robot_trajectory(world, SimConfig(seed=seed, frames=frames, objects=objects))
+    K = default_intrinsics(WIDTH, HEIGHT)
+    dets = oracle_detections(world.objects, gt.timestamps, gt.poses(), K, (WIDTH, HEIGHT), seed=seed, max_range=6.0)
+    det_path, gt_path = folder / "detections_oracle.jsonl", folder / "groundtruth.txt"
+    write_detections(det_path, dets, DEFAULT_LATENT_DIM, "oracle", **oracle_header(K))
+    write_tum(gt_path, gt)
+    return det_path, gt_path
+
+
+def single_run(det_path: Path, gt_path: Path, backend: str, geometric: bool, multiplier: float, seed: int) -> dict:
+    """One back-end run in this process (called in a fresh subprocess by `speed`)."""
+    import dataclasses
+
+    from loss_slam_cli.slam.accuracy import ape_rmse
+    from loss_slam_cli.slam.keyframe_loop import run_keyframe_loop
+    from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry
+    from loss_slam_cli.slam.run import focal_length, peak_rss_mb, slam_params, timing_summary
+
+    dets = read_detections(det_path)
+    gt = read_tum(gt_path)
+    cfg = dataclasses.replace(SlamConfig(), backend=backend, geometric_only=geometric)
+    stamps = np.array([f.timestamp for f in dets.frames])
+    odo = keyframe_odometry(OdometrySpec("noisy-gt", multiplier=multiplier, seed=seed), stamps, dataset_odometry=None,
+                            groundtruth=gt, sigma_rotation=0, sigma_translation=0, noisy_gt_base_std=0.001, max_gap=1.0)
+    params = slam_params(cfg, focal_length(cfg, dets, None))
+    t0, c0 = time.perf_counter(), time.process_time()
+    result = run_keyframe_loop(dets.frames, odo, params, dets.latent_dim)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    timing = timing_summary(result, wall)
+    return {
+        "keyframes": len(result.keyframe_frames),
+        "loop_wall_s": wall,
+        "loop_cpu_s": cpu,
+        "keyframes_per_second": timing["keyframes_per_second"],
+        "keyframes_per_cpu_second": len(result.keyframe_frames) / cpu,
+        "per_keyframe_ms": timing["per_keyframe_ms"],
+        "per_keyframe_cpu_ms": timing["per_keyframe_cpu_ms"],
+        "stage_seconds": result.stage_seconds,
+        "peak_rss_mb": peak_rss_mb(),
+        "landmarks": len(result.landmarks),
+        "mixtures": result.association_counts()["mixture"],
+        "ape_unaligned_m": ape_rmse(gt, result.trajectory, False),
+    }
+
+
+def speed(det_path: Path, gt_path: Path, repeats: int) -> dict:
+    out = {}
+    for backend, geometric in VARIANTS:
+        name = backend + ("-geometric" if geometric else "")
+        runs = []
+        for r in range(repeats):
+            cmd = [sys.executable, __file__, "--single", backend, "--detections", str(det_path), "--gt", str(gt_path),
+                   "--multiplier", str(SPEED_MULTIPLIER), "--seed", "0"] + (["--geometric"] if geometric else [])
+            proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
+            runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+            print(f"  {name} run {r + 1}/{repeats}: {runs[-1]['keyframes_per_second']:.0f} kf/s", flush=True)
+        def med(*path: str) -> float:
+            values = []
+            for x in runs:
+                for p in path:
+                    x = x[p]
+                values.append(x)
+            return statistics.median(values)
+
+        out[name] = {
+            "keyframes_per_second_median": med("keyframes_per_second"),
+            "keyframes_per_cpu_second_median": med("keyframes_per_cpu_second"),
+            "per_keyframe_ms_median": med("per_keyframe_ms", "median"),
+            "last_over_first_wall_median": med("per_keyframe_ms", "last_over_first"),
+            "first_10pct_cpu_ms_median": med("per_keyframe_cpu_ms", "first_10pct_mean"),
+            "last_10pct_cpu_ms_median": med("per_keyframe_cpu_ms", "last_10pct_mean"),
+            "last_over_first_cpu_median": med("per_keyframe_cpu_ms", "last_over_first"),
+            "peak_rss_mb_max": max(x["peak_rss_mb"] for x in runs),
+            "runs": runs,
+        }
+    return out
+
+
+def profile_em(det_path: Path, gt_path: Path) -> list[dict]:
+    prof = cProfile.Profile()
+    prof.enable()
+    single_run(det_path, gt_path, "em", False, SPEED_MULTIPLIER, 0)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    rows = []
+    for (file, line, fn), (cc, nc, tt, ct, _) in sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:15]:
+        rows.append({"function": f"{Path(file).name}:{line}({fn})", "calls": nc, "own_s": round(tt, 3), "cumulative_s": round(ct, 3)})
+    return rows
+
+
+def sweep(det_path: Path, gt_path: Path, multipliers: list[float], seeds: int) -> dict:
+    from loss_slam_cli.slam.experiment import noise_sweep, summarise
+    from loss_slam_cli.slam.run import focal_length
+
+    dets = read_detections(det_path)
+    gt = read_tum(gt_path)
+    cfg = SlamConfig()
+    done = [0]
+
+    def tick(label: str) -> None:
+        done[0] += 1
+        print(f"  sweep {done[0]}: {label}", flush=True)
+
+    cells = noise_sweep(dets, gt, cfg, focal_length(cfg, dets, None), multipliers, list(range(seeds)), progress=tick)
+    summary = summarise(cells)
+    em, odo, geo = summary["em"], summary["odometry"], summary["geometric"]
+    open_set_better = all(
+        summary[v][m]["ape_unaligned_mean_m"] < geo[m]["ape_unaligned_mean_m"] for v in ("ml", "mm", "em") for m in em
+    )
+    goals = {
+        "em_ape_ratio_max": max(s["ratio_to_odometry"] for s in em.values()),
+        "em_ape_le_0.3x_odometry_every_multiplier": all(s["ratio_to_odometry"] <= 0.3 for s in em.values()),
+        "open_set_better_than_geometric_every_multiplier": open_set_better,
+        "da_precision_min_open_set": min(summary[v][m]["da_precision"] for v in ("ml", "mm", "em") for m in em),
+        "da_precision_min_geometric": min(s["da_precision"] for s in geo.values()),
+        "da_precision_ge_0.98": all(summary[v][m]["da_precision"] >= 0.98 for v in ("ml", "mm", "em") for m in em),
+        "odometry_ape_m": {m: s["ape_unaligned_mean_m"] for m, s in odo.items()},
+    }
+    return {"multipliers": multipliers, "seeds": seeds, "summary": summary, "goals": goals}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=1800)
+    ap.add_argument("--objects", type=int, default=20)
+    ap.add_argument("--world-seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--single")
+    ap.add_argument("--geometric", action="store_true")
+    ap.add_argument("--detections", type=Path)
+    ap.add_argument("--gt", type=Path)
+    ap.add_argument("--multiplier", type=float, default=SPEED_MULTIPLIER)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    if args.single:
+        print(json.dumps(single_run(args.detections, args.gt, args.single, args.geometric, args.multiplier, args.seed)))
+        return
+    if args.quick:
+        args.frames, args.repeats, args.seeds = 600, 1, 1
+    info = machine()
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        det_path, gt_path = make_inputs(Path(tmp), args.frames, args.objects, args.world_seed)
+        n_dets = sum(len(f.objects) for f in read_detections(det_path).frames)
+        print(f"world: {args.frames} keyframes, {args.objects} objects, {n_dets} oracle detections "
+              f"({time.perf_counter() - t0:.1f} s)", flush=True)
+        print("speed:", flush=True)
+        speeds = speed(det_path, gt_path, args.repeats)
+        print("profile (EM):", flush=True)
+        profile = profile_em(det_path, gt_path)
+        print("noise sweep:", flush=True)
+        noise = sweep(det_path, gt_path, [1.0, 2.0, 3.0, 4.0, 5.0], args.seeds)
+    goals = {
+        "ml_keyframes_per_second_ge_200": speeds["ml"]["keyframes_per_second_median"] >= 200,
+        "em_keyframes_per_second_ge_50": speeds["em"]["keyframes_per_second_median"] >= 50,
+        "ml_keyframes_per_cpu_second_ge_200": speeds["ml"]["keyframes_per_cpu_second_median"] >= 200,
+        "em_keyframes_per_cpu_second_ge_50": speeds["em"]["keyframes_per_cpu_second_median"] >= 50,
+        "last_over_first_cpu_le_2x": {k: v["last_over_first_cpu_median"] <= 2.0 for k, v in speeds.items()},
+        "last_over_first_wall_le_2x": {k: v["last_over_first_wall_median"] <= 2.0 for k, v in speeds.items()},
+        "peak_rss_le_400mb": {k: v["peak_rss_mb_max"] <= 400 for k, v in speeds.items()},
+    }
+    if hasattr(os, "getloadavg"):
+        info["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
+    doc = {
+        "benchmark": "slam back end on a sim world with oracle detections",
+        "machine": info,
+        "world": {"keyframes": args.frames, "objects": args.objects, "seed": args.world_seed, "detections": n_dets,
+                  "image": [WIDTH, HEIGHT], "rate_hz": 5.0},
+        "speed": {"odometry": f"noisy-gt:{SPEED_MULTIPLIER:g}:0", "repeats": args.repeats, "backends": speeds, "goals": goals},
+        "profile_em_top_own_time": profile,
+        "noise_sweep": noise,
+    }
+    write_text_atomic(args.out, json.dumps(doc, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    for k, v in speeds.items():
+        print(f"{k:>13}: {v['keyframes_per_second_median']:.0f} kf/s ({v['keyframes_per_cpu_second_median']:.0f} per CPU-s), "
+              f"last/first 10 % {v['last_over_first_cpu_median']:.2f}x CPU ({v['last_over_first_wall_median']:.2f}x wall), "
+              f"peak RSS {v['peak_rss_mb_max']:.0f} MB")
+    print(json.dumps(noise["goals"], indent=1))
+
+
+if __name__ == "__main__":
+    main()
