@@ -139,8 +139,10 @@ def test_poses_at_outside_the_span():
     np.testing.assert_allclose(out[3][:3, 3], [1, 0, 0])
 
 
-def test_ros1_payload_in_a_cdr_labelled_mcap_channel(tmp_path):
-    """robocodec writes ROS1 bytes on channels labelled cdr with ros1msg schemas: the schema decides."""
+@pytest.mark.parametrize("chunked", [True, False])
+def test_ros1_payload_in_a_cdr_labelled_mcap_channel(tmp_path, chunked):
+    """robocodec writes ROS1 bytes on channels labelled cdr with ros1msg schemas: the schema decides.
+    Unchunked (no chunk index), frames are found by a linear pass."""
     from mcap.writer import Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -150,7 +152,7 @@ def test_ros1_payload_in_a_cdr_labelled_mcap_channel(tmp_path):
     store = get_typestore(Stores.ROS1_NOETIC)
     path = tmp_path / "ros1_in_cdr.mcap"
     with open(path, "wb") as fh:
-        writer = Writer(fh)
+        writer = Writer(fh, use_chunking=chunked)
         writer.start()
         schema = writer.register_schema("sensor_msgs/Image", "ros1msg", store.generate_msgdef(rm.IMAGE, ros_version=1)[0].encode())
         channels = {name: writer.register_channel(name, "cdr", schema) for name in ("/c/color/image_raw", "/c/depth/image_raw")}

@@ -57,24 +57,17 @@ class McapSource(MessageSource):
         else:
             channels, schemas = summary.channels, summary.schemas
             counts = summary.statistics.channel_message_counts if summary.statistics else {}
-        self._channels: dict[str, list[Any]] = {}
-        self._schemas: dict[str, Any] = {}
+        by_topic: dict[str, list[Any]] = {}
+        for _, channel in sorted(channels.items()):
+            by_topic.setdefault(channel.topic, []).append(channel)
+        self._schemas: dict[str, Any] = {}  # a topic's first channel decides its schema
         self.topics = {}
-        for cid, channel in sorted(channels.items()):
-            schema = schemas.get(channel.schema_id)
-            self._channels.setdefault(channel.topic, []).append(channel)
-            if channel.topic in self.topics:
-                continue
-            self._schemas[channel.topic] = schema
+        for topic, chans in by_topic.items():
+            schema = schemas.get(chans[0].schema_id)
+            self._schemas[topic] = schema
             msgtype = normalize_msgtype(schema.name) if schema is not None else "(no schema)"
-            self.topics[channel.topic] = TopicInfo(
-                channel.topic, msgtype, counts.get(cid) if counts else None, _serialization(schema, channel.message_encoding)
-            )
-        for topic, chans in self._channels.items():
-            if counts and len(chans) > 1:
-                total = sum(counts.get(c.id, 0) for c in chans)
-                info = self.topics[topic]
-                self.topics[topic] = TopicInfo(topic, info.msgtype, total, info.serialization)
+            count = sum(counts.get(c.id, 0) for c in chans) if counts else None
+            self.topics[topic] = TopicInfo(topic, msgtype, count, _serialization(schema, chans[0].message_encoding))
         self._decoders: dict[str, Callable[[bytes | memoryview], Any]] = {}
 
     def _scan(self) -> tuple[dict[int, Any], dict[int, Any], dict[int, int]]:

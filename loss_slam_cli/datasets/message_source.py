@@ -77,15 +77,15 @@ class MessageSource(abc.ABC):
             messages.close()  # type: ignore[attr-defined]
         return None
 
-    def decoded_messages(self, topic: str) -> Iterator[tuple[int, Any]]:
-        for _, log_ns, raw in self.raw_messages([topic]):
-            yield log_ns, self.decode(topic, raw)
-
     def message_at(self, topic: str, log_ns: int, ordinal: int) -> Any:
         """The `ordinal`-th message of `topic` received at `log_ns` (an index entry)."""
-        for k, (_, _, raw) in enumerate(self.raw_messages([topic], log_ns, log_ns + 1)):
-            if k == ordinal:
-                return self.decode(topic, raw)
+        messages = self.raw_messages([topic], log_ns, log_ns + 1)
+        try:
+            for k, (_, _, raw) in enumerate(messages):
+                if k == ordinal:
+                    return self.decode(topic, raw)
+        finally:
+            messages.close()  # type: ignore[attr-defined]
         raise self.error(topic, f"message at receive time {log_ns} ns is missing (file changed since it was opened?)")
 
 

@@ -43,6 +43,7 @@ def _storage(path: Path) -> str:
 class RosbagSource(MessageSource):
     def __init__(self, path: Path, typestore: str = ""):
         from rosbags.highlevel import AnyReader, AnyReaderError
+        from rosbags.interfaces import MessageDefinitionFormat
 
         self.path = Path(path)
         is_ros2 = self.path.is_dir()
@@ -51,8 +52,9 @@ class RosbagSource(MessageSource):
         try:
             reader = AnyReader([self.path], default_typestore=store)
             reader.open()
-            distro = reader.readers[0].ros_distro if is_ros2 else None
-            if is_ros2 and not typestore and distro and distro.upper() != DEFAULT_ROS2_STORE[5:]:
+            embedded = any(c.msgdef.format != MessageDefinitionFormat.NONE for c in reader.connections)
+            distro = reader.readers[0].ros_distro if is_ros2 and not embedded else None
+            if not typestore and distro and distro.upper() != DEFAULT_ROS2_STORE[5:]:
                 try:
                     distro_store = _typestore(distro)
                 except UsageError:

@@ -210,36 +210,42 @@ def _odometry_message(t: float, T: np.ndarray, odometry_type: str) -> tuple[str,
     return rm.ODOMETRY, rm.odometry_fields(t, ODOM_FRAME, BODY_FRAME, T)
 
 
+class _PoseStream:
+    """A trajectory written as messages, sample by sample as the frames' stamps pass it."""
+
+    def __init__(self, topic: str, make: Callable[[float, np.ndarray], tuple[str, dict[str, Any]]], trajectory: Trajectory):
+        self.topic, self.make = topic, make
+        self.stamps, self.poses = trajectory.timestamps, trajectory.poses()
+        self.next = 0
+
+    def write_until(self, add: AddMessage, until: float) -> None:
+        while self.next < len(self.stamps) and self.stamps[self.next] <= until:
+            t = float(self.stamps[self.next])
+            add(self.topic, *self.make(t, self.poses[self.next]), t)
+            self.next += 1
+
+
 def _write_messages(add: AddMessage, frames: Iterable[Frame], K: np.ndarray, groundtruth: Trajectory | None,
                     odometry: Trajectory | None, topics: dict[str, str], rgb_encoding: str, depth_encoding: str,
                     odometry_type: str) -> None:
     """All messages in stamp order: pose samples up to each frame's stamp, then the frame's messages."""
-    streams: list[tuple[str, str, Callable[[float, np.ndarray], tuple[str, dict[str, Any]]], Trajectory]] = []
+    streams = []
     if groundtruth is not None:
-        streams.append(("groundtruth", topics["groundtruth"], lambda t, T: (rm.POSE_STAMPED, rm.pose_stamped_fields(t, WORLD_FRAME, T)), groundtruth))
+        streams.append(_PoseStream(topics["groundtruth"], lambda t, T: (rm.POSE_STAMPED, rm.pose_stamped_fields(t, WORLD_FRAME, T)), groundtruth))
     if odometry is not None:
-        streams.append(("odometry", topics["odometry"], lambda t, T: _odometry_message(t, T, odometry_type), odometry))
-    cursors = [0] * len(streams)
-    posed = [(s[3].timestamps, s[3].poses()) for s in streams]
-
-    def flush(until: float) -> None:
-        for k, (_, topic, make, _) in enumerate(streams):
-            stamps, poses = posed[k]
-            while cursors[k] < len(stamps) and stamps[cursors[k]] <= until:
-                t = float(stamps[cursors[k]])
-                add(topic, *make(t, poses[cursors[k]]), t)
-                cursors[k] += 1
-
+        streams.append(_PoseStream(topics["odometry"], lambda t, T: _odometry_message(t, T, odometry_type), odometry))
     for frame in frames:
         t = frame.timestamp
-        flush(t)
+        for stream in streams:
+            stream.write_until(add, t)
         height, width = frame.rgb.shape[:2]
         add(topics["camera_info"], rm.CAMERA_INFO, rm.camera_info_fields(t, CAMERA_FRAME, K, width, height), t)
         add(topics["rgb"], *_rgb_message(t, frame.rgb, rgb_encoding), t)
         add(topics["depth"], *_depth_message(t, frame.depth, depth_encoding), t)
         if odometry is None and frame.odometry is not None:
             add(topics["odometry"], *_odometry_message(t, np.asarray(frame.odometry), odometry_type), t)
-    flush(np.inf)
+    for stream in streams:
+        stream.write_until(add, np.inf)
 
 
 def _stamp_ns(t: float) -> int:
