@@ -69,7 +69,6 @@ class SegmentConfig:
     niter: int = 300
     nredo: int = 10
     seed: int = 0
-    kmeans_init: str = "random"  # random: faiss' own restarts (paper) | kmeans++: greedy k-means++ seeds per restart
     threads: int = 1  # FAISS OpenMP threads (fixed, so results do not depend on the machine)
     saliency_threshold: float = 0.11
     erosion_kernel: int = 7

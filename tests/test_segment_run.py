@@ -58,7 +58,7 @@ def test_interrupted_run_resumes_and_matches_a_fresh_run(tmp_path, frames):
     assert fresh.path.read_bytes() == resumed.path.read_bytes()
     out = read_detections(resumed.path)
     assert out.header["source"] == "segment" and out.latent_dim == 384
-    assert out.header["encoder"] == {"name": "oracle"} and out.header["segment"]["niter"] == 20  # the preset's
+    assert out.header["encoder"] == {"name": "oracle"} and out.header["segment"]["grabcut_roi_margin"] == 24  # the preset
     assert [len(f.objects) for f in out.frames] == [3, 3, 3]
     assert [f.timestamp for f in out.frames] == pytest.approx([0.0, 0.2, 0.4])
 

@@ -22,7 +22,7 @@ def register(app: typer.Typer) -> None:
         ),
         fmt: Optional[str] = typer.Option(None, "--format", help="Dataset format: auto | tum | rosbag1 | rosbag2 | mcap."),
         preset: Optional[str] = typer.Option(
-            None, "--preset", help="paper | fast (fast: fewer k-means iterations, GrabCut on a box around each mask)."
+            None, "--preset", help="paper | fast (fast: GrabCut on a box around each mask, not the whole image)."
         ),
         k_max: Optional[int] = typer.Option(None, "--k-max", help="Largest k tried. [default: 14]", rich_help_panel=_ALGO),
         elbow_ratio: Optional[float] = typer.Option(

@@ -10,7 +10,12 @@ Euclidean distance to that centroid. The search stops at the first k >= 2 with S
 - pick "previous" takes k - 1, the last k that still lowered SSD by more than (1 - ratio).
 
 If no k satisfies the test, k_max is taken. A k is never tried when the training set has fewer than k
-vectors, and a perfect fit (SSD[k-1] ~ 0, float rounding) stops the search at k - 1: there is nothing left to explain.
+vectors, and a perfect fit (SSD[k-1] ~ 0, float rounding) stops the search at k - 1: there is nothing
+left to explain.
+
+Cost: faiss 1.16 ends a run once it has converged (ClusteringParameters.early_stop_threshold), so `niter`
+is only a cap (these small training sets converge in a few iterations); each of the `nredo` restarts
+costs a full run, for every k tried.
 """
 
 from __future__ import annotations

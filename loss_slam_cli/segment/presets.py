@@ -16,7 +16,7 @@ from loss_slam_cli.segment.cluster import ELBOW_PICKS
 
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    "fast": {"niter": 20, "nredo": 1, "grabcut_roi_margin": 24},
+    "fast": {"grabcut_roi_margin": 24},
 }
 
 

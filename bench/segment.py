@@ -1,0 +1,225 @@
+"""Benchmark: `segment` speed (s/frame) and object recall / precision on sim worlds.
+
+    python bench/segment.py                                    # oracle features, writes bench/results/segment.json
+    python bench/segment.py --encoder dino_vits8 --weights W   # any registered encoder (loss_slam_cli.encoder.registry)
+
+Frames: sim worlds (`loss_slam_cli.sim`: make_world, loop_trajectory, render) at 640x480, the TUM size, so
+the paper's geometry holds (smaller side resized to 350 -> 350x467 load size, stride 4, patch 8: an
+86x115 grid). Features: the oracle (segment/oracle_features.py: one code per ground-truth appearance +
+Gaussian noise, saliency high on objects) at one or more noise levels, or a real encoder.
+
+Speed: wall time of `segment_frame` (k-means + saliency vote + GrabCut + components + lifting) per frame,
+median over all frames, single process; the k-means part alone is timed on the same features.
+Quality: a detection is a true positive when its mask (at image resolution) has IoU >= 0.5 with a
+ground-truth object's visible mask (one-to-one, greedy by IoU). Recall counts the ground-truth objects the
+method is meant to find: visible area >= min_area at load size and not touching the image border.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from loss_slam_cli.atomic import write_text_atomic
+from loss_slam_cli.config import ExtractConfig, SegmentConfig
+from loss_slam_cli.encoder.store import FrameFeatures
+from loss_slam_cli.segment.cluster import cluster_descriptors
+from loss_slam_cli.segment.open_set import segment_frame
+from loss_slam_cli.segment.oracle_features import load_shape_for, oracle_features
+from loss_slam_cli.segment.presets import apply_preset
+from loss_slam_cli.segment.resample import resize_nearest
+from loss_slam_cli.sim.path import loop_trajectory
+from loss_slam_cli.sim.render import default_intrinsics, render
+from loss_slam_cli.sim.world import make_world
+
+IOU_MATCH = 0.5
+
+
+def machine() -> dict:
+    info = {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "python": sys.version.split()[0],
+        "cpu_count": os.cpu_count(),
+        "cpus_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "load_average_at_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+    }
+    try:
+        import torch
+
+        info["torch_threads"] = torch.get_num_threads()
+    except ImportError:
+        info["torch_threads"] = None
+    import cv2
+    import faiss
+
+    info["faiss"] = faiss.__version__
+    info["opencv"] = cv2.__version__
+    info["opencv_threads"] = cv2.getNumThreads()
+    return info
+
+
+def sim_frames(world_seeds: list[int], frames_per_world: int, width: int, height: int):
+    """(world seed, rgb, depth, ids, appearance-id image, K) for evenly spaced views of each world."""
+    K = default_intrinsics(width, height)
+    for seed in world_seeds:
+        world = make_world(seed)
+        trajectory = loop_trajectory(frames_per_world * 3, loops=1, weave_phase=0.3 * seed)
+        appearance = np.zeros(max(o.id for o in world.objects) + 1, np.int64)
+        for o in world.objects:
+            appearance[o.id] = 1000 + o.appearance_id
+        poses = trajectory.poses()
+        rng = np.random.default_rng(seed)
+        for i in range(0, frames_per_world * 3, 3):
+            rgb, depth, ids = render(world, poses[i], K, width, height, rng)
+            yield seed, rgb, depth, ids.astype(np.int64), appearance[ids], K
+
+
+def make_features(encoder, name: str, rgb: np.ndarray, regions: np.ndarray, noise: float, index: int) -> FrameFeatures:
+    if name == "oracle":
+        load = load_shape_for(rgb.shape[:2], 350)
+        return oracle_features(regions, frame_index=index, load_shape=load, descriptor_noise=noise, seed=index)
+    dense = encoder.features(rgb)
+    return FrameFeatures(index, 0.0, dense.descriptors, dense.saliency, dense.load_shape, dense.patch_size, dense.stride)
+
+
+def match(pred_masks: list[np.ndarray], ids: np.ndarray, eligible: set[int]) -> tuple[int, int, int, list[float]]:
+    """(true positives, eligible ground truth found, detections, IoUs of the matches)."""
+    pairs = []
+    for p, mask in enumerate(pred_masks):
+        inside = ids[mask]
+        for g in np.unique(inside[inside > 0]):
+            inter = np.count_nonzero(inside == g)
+            union = np.count_nonzero(mask) + np.count_nonzero(ids == g) - inter
+            pairs.append((inter / union, p, int(g)))
+    used_p, used_g, ious = set(), set(), []
+    for iou, p, g in sorted(pairs, reverse=True):
+        if iou < IOU_MATCH:
+            break
+        if p in used_p or g in used_g:
+            continue
+        used_p.add(p)
+        used_g.add(g)
+        ious.append(iou)
+    return len(used_p), len(used_g & eligible), len(pred_masks), ious
+
+
+def eligible_objects(ids: np.ndarray, load_shape: tuple[int, int], min_area: int) -> set[int]:
+    scale = load_shape[0] * load_shape[1] / ids.size
+    out = set()
+    for g in np.unique(ids):
+        if g <= 0:
+            continue
+        m = ids == g
+        if m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any():
+            continue
+        if m.sum() * scale >= min_area:
+            out.add(int(g))
+    return out
+
+
+def run_preset(frames, features, cfg: SegmentConfig) -> dict:
+    seconds, kmeans_seconds, ks = [], [], []
+    tp = found = n_det = n_eligible = 0
+    ious: list[float] = []
+    for (seed, rgb, depth, ids, _, K), feats in zip(frames, features):
+        t0 = time.perf_counter()
+        dets, debug = segment_frame(rgb, depth, K, feats, cfg)
+        seconds.append(time.perf_counter() - t0)
+        gh, gw = feats.grid_shape
+        t0 = time.perf_counter()
+        cluster_descriptors(feats.descriptors.reshape(gh * gw, -1), k_max=cfg.k_max, elbow_ratio=cfg.elbow_ratio,
+                            elbow_pick=cfg.elbow_pick, train_every=cfg.train_every, niter=cfg.niter,
+                            nredo=cfg.nredo, seed=cfg.seed, threads=cfg.threads)
+        kmeans_seconds.append(time.perf_counter() - t0)
+        ks.append(debug.clustering.k)
+        masks = [resize_nearest(inst.mask, ids.shape) for inst, ok in zip(debug.instances, debug.lifted) if ok]
+        eligible = eligible_objects(ids, feats.load_shape, cfg.min_area)
+        a, b, c, i = match(masks, ids, eligible)
+        tp, found, n_det, n_eligible = tp + a, found + b, n_det + c, n_eligible + len(eligible)
+        ious += i
+    return {
+        "seconds_per_frame_median": round(float(np.median(seconds)), 4),
+        "seconds_per_frame_p90": round(float(np.percentile(seconds, 90)), 4),
+        "kmeans_seconds_median": round(float(np.median(kmeans_seconds)), 4),
+        "rest_seconds_median (GrabCut, components, lifting)": round(float(np.median(np.subtract(seconds, kmeans_seconds))), 4),
+        "k_median": float(np.median(ks)),
+        "detections": n_det,
+        "eligible_ground_truth": n_eligible,
+        "precision": round(tp / n_det, 4) if n_det else None,
+        "recall": round(found / n_eligible, 4) if n_eligible else None,
+        "mean_iou_of_matches": round(float(np.mean(ious)), 4) if ious else None,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--encoder", default="oracle", help="oracle, or a registered encoder name")
+    ap.add_argument("--weights", default="", help="weights file for a real encoder")
+    ap.add_argument("--encoder-preset", default="paper", help="the encoder's extract preset")
+    ap.add_argument("--oracle-noise", default="0.3,1.0", help="oracle descriptor noise levels (comma-separated)")
+    ap.add_argument("--worlds", default="1,2,3", help="sim world seeds (comma-separated)")
+    ap.add_argument("--frames", type=int, default=6, help="views per world")
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--presets", default="paper,fast")
+    ap.add_argument("--variants", default="elbow_pick=previous",
+                    help="extra paper-preset variants, ';'-separated FIELD=VALUE lists ('' for none)")
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "segment.json"))
+    args = ap.parse_args(argv)
+
+    info = machine()
+    frames = list(sim_frames([int(s) for s in args.worlds.split(",")], args.frames, args.width, args.height))
+    encoder = None
+    levels = [float(x) for x in args.oracle_noise.split(",")] if args.encoder == "oracle" else [None]
+    if args.encoder != "oracle":
+        from loss_slam_cli.encoder.registry import build_encoder
+
+        encoder = build_encoder(ExtractConfig(encoder=args.encoder, weights=args.weights, preset=args.encoder_preset))
+
+    configs = {p: apply_preset(SegmentConfig(preset=p)) for p in args.presets.split(",") if p}
+    for spec in filter(None, args.variants.split(";")):
+        fields = dict(kv.split("=", 1) for kv in spec.split(","))
+        typed = {k: type(getattr(SegmentConfig(), k))(v) for k, v in fields.items()}
+        configs[f"paper+{spec}"] = apply_preset(replace(SegmentConfig(), **typed))
+
+    results = {}
+    for level in levels:
+        label = args.encoder if level is None else f"oracle(descriptor_noise={level})"
+        t0 = time.perf_counter()
+        features = [make_features(encoder, args.encoder, f[1], f[4], level or 0.0, i) for i, f in enumerate(frames)]
+        feature_seconds = (time.perf_counter() - t0) / len(frames)
+        results[label] = {"feature_seconds_per_frame": round(feature_seconds, 4)}
+        for name, cfg in configs.items():
+            results[label][name] = run_preset(frames, features, cfg)
+            print(label, name, json.dumps(results[label][name]), flush=True)
+
+    paper_key = next(iter(results))
+    info["load_average_at_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    doc = {
+        "benchmark": "segment",
+        "machine": info,
+        "frames": {"count": len(frames), "size": [args.width, args.height], "worlds": args.worlds,
+                   "load_shape": list(load_shape_for((args.height, args.width), 350)), "grid": "86x115, stride 4, patch 8"},
+        "goal": "<= 0.3 s/frame at the paper preset on 2 cores, k-means + GrabCut included",
+        "configs": {name: asdict(cfg) for name, cfg in configs.items()},
+        "results": results,
+        "paper_preset_seconds_per_frame": results[paper_key].get("paper", {}).get("seconds_per_frame_median"),
+    }
+    out = Path(args.out)
+    write_text_atomic(out, json.dumps(doc, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
