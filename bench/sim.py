@@ -67,27 +67,6 @@ def render_fps(width: int, height: int) -> dict:
             "fps_per_cpu_second_median": round(statistics.median(cpu_rates), 2)}
 
 
-def render_2_processes_fps(width: int, height: int, frames: int = 120) -> dict:
-    """The keyframe pipeline `loss-slam sim` uses, on 2 processes vs 1, same frames, same run."""
-    from loss_slam_cli.sim.keyframes import render_keyframes
-    from loss_slam_cli.sim.render import DEFAULT_PARAMS
-
-    world = make_world(0, 20)
-    poses = loop_trajectory(frames, 1, axes=world.loop).poses()
-    K = default_intrinsics(width, height)
-    out = {}
-    for workers in (1, 2):
-        rates = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            for _view in render_keyframes(world, poses, K, width, height, 0, DEFAULT_PARAMS, workers):
-                pass
-            rates.append(frames / (time.perf_counter() - t0))
-        out[f"workers_{workers}_fps_median"] = round(statistics.median(rates), 2)
-    out["frames"] = frames
-    return out
-
-
 def generate_fps(fmt: str, frames: int = 60) -> dict:
     from loss_slam_cli.sim.generate import generate
 
@@ -106,8 +85,6 @@ def main() -> None:
     for w, h in RESOLUTIONS:
         result["render"][f"{w}x{h}"] = render_fps(w, h)
         print(f"render {w}x{h}: {result['render'][f'{w}x{h}']['fps_median']} frames/s (median)")
-    result["render_processes"] = {f"{w}x{h}": render_2_processes_fps(w, h) for w, h in RESOLUTIONS}
-    print("render on 1 vs 2 processes:", result["render_processes"])
     try:
         for fmt in ("tum", "rosbag1", "rosbag2", "mcap"):
             result["generate"][fmt] = generate_fps(fmt)

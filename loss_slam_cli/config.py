@@ -185,7 +185,6 @@ class SimConfig:
     camera_height: float = 0.7  # m
     image_noise: float = 2.0  # std of the RGB noise, 8-bit levels
     max_range: float = 6.0  # m; depth farther than this is a hole
-    workers: int = 0  # rendering processes; 0 = up to 2 on runs of 32+ keyframes (the output is the same)
 
 
 @dataclass

@@ -116,7 +116,7 @@ def test_one_line_errors(tmp_path):
         r = run_cli("sim", str(out), "--width", "32", "--height", "24", *args)
         assert r.returncode == 2, (args, r.stderr)
         assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    for bad in (dict(frames=1), dict(loops=0), dict(width=8), dict(odom_noise=-1.0), dict(workers=-1)):
+    for bad in (dict(frames=1), dict(loops=0), dict(width=8), dict(odom_noise=-1.0)):
         with pytest.raises(UsageError):
             check_options(SimConfig(**bad))
     with pytest.raises(UsageError):
@@ -129,19 +129,15 @@ def test_one_line_errors(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["w"]
 
 
-def test_output_does_not_depend_on_the_number_of_render_processes(tmp_path):
-    from loss_slam_cli.sim.keyframes import render_keyframe
+def test_any_keyframe_renders_alone_as_in_the_whole_run():
     from loss_slam_cli.sim.generate import render_params
+    from loss_slam_cli.sim.keyframes import render_keyframe
 
-    base = dict(seed=8, frames=8, width=64, height=48, objects=10)
-    one = digest(generate(tmp_path / "one", SimConfig(workers=1, **base)).out)
-    two = digest(generate(tmp_path / "two", SimConfig(workers=2, **base)).out)
-    assert one == two
-    # any keyframe can be rendered alone
-    cfg = SimConfig(**base)
+    cfg = SimConfig(seed=8, frames=8, width=64, height=48, objects=10)
     world = make_world(cfg.seed, cfg.objects)
     gt = robot_trajectory(world, cfg)
     K = default_intrinsics(64, 48)
     frames = list(render_frames(world, gt, K, cfg, None))
     rgb, depth, _ = render_keyframe(world, gt.poses()[5], K, 64, 48, cfg.seed, 5, render_params(cfg))
     assert np.array_equal(rgb, frames[5].rgb) and np.array_equal(depth, frames[5].depth, equal_nan=True)
+    assert not np.array_equal(frames[4].rgb, frames[5].rgb)

@@ -32,10 +32,6 @@ def register(app: typer.Typer) -> None:
         camera_height: Optional[float] = typer.Option(
             None, "--camera-height", help="Camera height above the floor, m.", rich_help_panel="Rendering"
         ),
-        workers: Optional[int] = typer.Option(
-            None, "--workers", help="Rendering processes (0 = up to 2); the output does not depend on it.",
-            rich_help_panel="Rendering",
-        ),
         force: bool = typer.Option(False, "--force", help="Replace OUT if it is not empty."),
     ) -> None:
         """Render a synthetic room (10-30 textured objects, some repeated far apart, some different ones close
@@ -57,7 +53,7 @@ def register(app: typer.Typer) -> None:
 
         cfg = override(ctx.obj.sim, seed=seed, frames=frames, loops=loops, width=width, height=height,
                        objects=objects, format=fmt, odom_noise=odom_noise, image_noise=image_noise,
-                       max_range=max_range, camera_height=camera_height, workers=workers)
+                       max_range=max_range, camera_height=camera_height)
         check_options(cfg)
         console = Console(stderr=True)
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),

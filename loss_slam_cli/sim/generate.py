@@ -20,7 +20,6 @@ Deterministic: the same options give byte-identical files.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import tempfile
 from dataclasses import asdict, dataclass
@@ -73,8 +72,6 @@ def check_options(cfg: SimConfig) -> None:
         raise UsageError(f"--odom-noise must be >= 0 (got {cfg.odom_noise})")
     if not 0.05 <= cfg.camera_height < 2.5:
         raise UsageError(f"camera height {cfg.camera_height} m is outside the room (0.05 .. 2.5 m)")
-    if cfg.workers < 0:
-        raise UsageError(f"--workers must be >= 0 (got {cfg.workers})")
     if cfg.image_noise < 0 or cfg.max_range <= 0.5:
         raise UsageError("image noise must be >= 0 and max range > 0.5 m")
 
@@ -124,18 +121,10 @@ def robot_trajectory(world: World, cfg: SimConfig) -> Trajectory:
     return loop_trajectory(cfg.frames, cfg.loops, axes=world.loop, height=cfg.camera_height, weave_phase=phase)
 
 
-def render_workers(cfg: SimConfig) -> int:
-    """Processes to render with: cfg.workers, or (0) up to 2 on a long run; never changes the output."""
-    if cfg.workers > 0:
-        return cfg.workers
-    return 1 if cfg.frames < 32 else max(1, min(2, os.cpu_count() or 1))
-
-
 def render_frames(world: World, gt: Trajectory, K: np.ndarray, cfg: SimConfig, masks_dir: Path | None,
                   progress: Progress | None = None) -> Iterator[Frame]:
     """Render keyframe after keyframe (lazily); writes each instance mask into masks_dir as it goes."""
-    views = render_keyframes(world, gt.poses(), K, cfg.width, cfg.height, cfg.seed, render_params(cfg),
-                             render_workers(cfg))
+    views = render_keyframes(world, gt.poses(), K, cfg.width, cfg.height, cfg.seed, render_params(cfg))
     for i, (t, (rgb, depth, ids)) in enumerate(zip(gt.timestamps, views)):
         if masks_dir is not None:
             (masks_dir / f"{i:06d}.png").write_bytes(_png(ids))
@@ -164,7 +153,7 @@ def world_document(world: World, cfg: SimConfig, K: np.ndarray, gt: Trajectory) 
     doc["odometry"] = {"file": ODOMETRY_FILE, "multiplier": cfg.odom_noise, "base_std": 0.001, "seed": cfg.seed,
                        "protocol": "noisy keyframe steps, see loss_slam_cli/sim/noisy_odometry.py"}
     doc["render"] = asdict(render_params(cfg))
-    doc["options"] = {k: v for k, v in asdict(cfg).items() if k != "workers"}  # how, not what
+    doc["options"] = asdict(cfg)
     return doc
 
 
