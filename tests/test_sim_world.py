@@ -120,3 +120,13 @@ def test_all_three_shapes_in_equal_shares():
         counts = Counter(o.shape for o in make_world(seed, n).objects)
         assert set(counts) == {"box", "cylinder", "sphere"}
         assert max(counts.values()) - min(counts.values()) <= 1
+
+
+def test_the_pair_distances_can_be_asked_for():
+    w = make_world(11, 14, close_gap=(0.0, 0.01), repeat_min_distance=5.0)
+    for i, j in w.close_pairs:
+        a, b = w.object(i), w.object(j)
+        gap = np.linalg.norm(a.center[:2] - b.center[:2]) - a.footprint_radius - b.footprint_radius
+        assert 0.0 <= gap <= 0.01 + 1e-9
+    for i, j in w.repeated_pairs:
+        assert np.linalg.norm(w.object(i).center[:2] - w.object(j).center[:2]) >= 5.0

@@ -33,6 +33,11 @@ WORLD_SCHEMA = "loss-slam/sim-world"
 WORLD_VERSION = 1
 
 
+def _odd(k: np.ndarray) -> np.ndarray:
+    """k (whole numbers stored as floats) is odd."""
+    return (k - 2.0 * np.floor(k * 0.5)) > 0.5
+
+
 @dataclass
 class Appearance:
     """A procedural texture: albedo (RGB in [0, 1]) as a function of a point in the object frame.
@@ -64,15 +69,14 @@ class Appearance:
     def select(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Which of the two colours (bool: the second) a binary pattern shows at points (x, y, z), any shape."""
         if self.pattern == "stripes":
-            dx, dy, dz = self.direction
-            return (np.floor((x * dx + y * dy + z * dz) / self.scale).astype(np.int64) & 1).astype(bool)
+            dx, dy, dz = (float(c) for c in self.direction)
+            return _odd(np.floor((x * dx + y * dy + z * dz) * (1.0 / self.scale)))
         if self.pattern == "checker":
-            s = self.scale
-            k = np.floor(x / s).astype(np.int64) + np.floor(y / s).astype(np.int64) + np.floor(z / s).astype(np.int64)
-            return (k & 1).astype(bool)
+            inv = 1.0 / self.scale
+            return _odd(np.floor(x * inv) + np.floor(y * inv) + np.floor(z * inv))
         if self.pattern == "blobs":
             total = np.zeros(np.shape(x), dtype=np.result_type(x, np.float32))
-            for fx, fy, fz, phase in self.waves:
+            for fx, fy, fz, phase in self.waves.tolist():
                 total += np.sin(x * fx + y * fy + z * fz + phase)
             return total > 0
         if self.pattern == "dots":  # a 3-D lattice of balls; on a surface they show as discs
@@ -418,12 +422,15 @@ def make_world(
     n_close_pairs: int | None = None,
     room: tuple[float, float, float] = ROOM_SIZE,
     loop: tuple[float, float] = LOOP_AXES,
+    close_gap: tuple[float, float] = CLOSE_GAP,
+    repeat_min_distance: float = REPEAT_MIN_DISTANCE,
     max_tries: int = 4000,
 ) -> World:
     """A random room with n_objects objects standing on the floor (deterministic in `seed`).
 
-    By default n_objects // 7 (at least 1) repeated-appearance pairs and as many close pairs of different
-    appearances. Raises UsageError when the objects do not fit.
+    By default n_objects // 7 (at least 1) repeated-appearance pairs (centres at least repeat_min_distance
+    apart) and as many close pairs of different appearances (footprints close_gap = (min, max) m apart).
+    Raises UsageError when the objects do not fit.
     """
     if not 1 <= n_objects <= 60:
         raise UsageError(f"--objects must be between 1 and 60 (got {n_objects})")
@@ -463,7 +470,7 @@ def make_world(
             r1, r2 = footprint(s1, z1), footprint(s2, z2)
             xy1 = placer.random_xy()
             ang = rng.uniform(-math.pi, math.pi)
-            xy2 = xy1 + (r1 + r2 + rng.uniform(*CLOSE_GAP)) * np.array([math.cos(ang), math.sin(ang)])
+            xy2 = xy1 + (r1 + r2 + rng.uniform(*close_gap)) * np.array([math.cos(ang), math.sin(ang)])
             if placer.fits(xy1, r1) and placer.fits(xy2, r2):
                 add(s1, z1, xy1)
                 # the partner is checked against everything except its own close neighbour
@@ -479,7 +486,7 @@ def make_world(
             attempt()
             z1, z2 = _random_size(s1, rng), _random_size(s2, rng)
             xy1, xy2 = placer.random_xy(), placer.random_xy()
-            if np.linalg.norm(xy1 - xy2) < REPEAT_MIN_DISTANCE:
+            if np.linalg.norm(xy1 - xy2) < repeat_min_distance:
                 continue
             if placer.fits(xy1, footprint(s1, z1)):
                 add(s1, z1, xy1)
