@@ -184,7 +184,7 @@ def run_keyframe_loop(
                     graph.add_factor(bearing_range_factor(xk, landmark_key(j), det.bearing, det.range, params.noise))
                     observations.append(Observation(i, frame.frame_index, d, det.gt_object_id, j, "new"))
                     continue
-                lmap.observe(best, det.latent, i)
+                lmap.observe(best, det.latent)
                 hyp = remaining[d]
                 if mixture is None or len(hyp) == 1:
                     graph.add_factor(bearing_range_factor(xk, landmark_key(best), det.bearing, det.range, params.noise))

@@ -1,14 +1,14 @@
-"""The object map the association gates read: landmark latents, observation bookkeeping, a spatial index.
+"""The object map the association gates read: landmark latents, when each was created, a spatial index.
 
 A landmark's latent is the normalised running mean of the latents of the detections assigned to it
 (the sum is kept, the unit vector is what the cosine gate compares). Positions live in iSAM2; the grid
-holds a copy that the keyframe loop refreshes (observed landmarks every keyframe, all of them every
-`grid_refresh_every` keyframes), so a query sees positions at most that many keyframes old.
+holds a copy that is refreshed for every candidate the gates look at, and for all landmarks every
+`grid_refresh_every` keyframes, so a query sees positions at most that many keyframes old.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,9 +19,7 @@ from loss_slam_cli.slam.spatial_index import SpatialGrid
 class LandmarkRecord:
     id: int
     first_seen: int  # keyframe (pose) index
-    last_seen: int
-    observations: int = 0
-    frames: list[int] = field(default_factory=list)  # keyframe indices that observed it
+    assigned: int = 0  # detections folded into the latent so far
 
 
 class LandmarkMap:
@@ -40,21 +38,17 @@ class LandmarkMap:
         if j == len(self._sums):
             self._sums = np.vstack([self._sums, np.zeros_like(self._sums)])
             self._units = np.vstack([self._units, np.zeros_like(self._units)])
-        self.records.append(LandmarkRecord(j, keyframe, keyframe))
+        self.records.append(LandmarkRecord(j, keyframe))
         self.grid.set(j, position)
-        self.observe(j, latent, keyframe)
+        self.observe(j, latent)
         return j
 
-    def observe(self, j: int, latent: np.ndarray, keyframe: int) -> None:
-        """Fold one assigned detection into the landmark's latent and bookkeeping."""
+    def observe(self, j: int, latent: np.ndarray) -> None:
+        """Fold one assigned detection's latent into the landmark's running mean."""
         self._sums[j] += np.asarray(latent, dtype=float)
         n = np.linalg.norm(self._sums[j])
         self._units[j] = self._sums[j] / n if n > 0 else 0.0
-        rec = self.records[j]
-        rec.observations += 1
-        rec.last_seen = keyframe
-        if not rec.frames or rec.frames[-1] != keyframe:
-            rec.frames.append(keyframe)
+        self.records[j].assigned += 1
 
     def latent(self, j: int) -> np.ndarray:
         return self._units[j].copy()

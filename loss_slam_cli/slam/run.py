@@ -4,7 +4,7 @@ Detections (`--detections`):
 - "" (default): RUN/detections.jsonl. `extract` and `segment` are run first (both resumable: frames
   already in RUN/features and RUN/segments are reused), unless RUN holds a detections file and no
   feature store (detections put there by hand, or by another tool), which is then used as it is;
-- "oracle": DATASET/detections_oracle.jsonl, written by `loss-slam sim`;
+- "oracle": DATASET/detections_oracle.jsonl (beside the bag for bags), written by `loss-slam sim`;
 - a path: any detections file (e.g. the closed-set baseline's).
 """
 
@@ -95,10 +95,12 @@ def resolve_detections(dataset_path: Path, run_dir: Path, cfg: Config, progress:
     """The detections file to use and how it was obtained."""
     spec = cfg.slam.detections
     if spec == "oracle":
-        path = dataset_path / ORACLE_FILE if dataset_path.is_dir() else dataset_path.parent / ORACLE_FILE
-        if not path.is_file():
-            raise InputError(dataset_path, f"no {ORACLE_FILE} here (oracle detections are written by `loss-slam sim`)")
-        return path, "oracle"
+        # a TUM sim folder holds the file; a bag (file or ROS2 folder) written by the sim sits beside it
+        is_bag = dataset_path.is_file() or (dataset_path / "metadata.yaml").is_file()
+        path = (dataset_path.parent if is_bag else dataset_path) / ORACLE_FILE
+        if path.is_file():
+            return path, "oracle"
+        raise InputError(dataset_path, f"no {ORACLE_FILE} here (oracle detections are written by `loss-slam sim`)")
     if spec:
         return Path(spec), "file"
     return _front_end(dataset_path, run_dir, cfg, progress), "front end (RUN/detections.jsonl)"
