@@ -9,7 +9,9 @@ the paper's geometry holds (smaller side resized to 350 -> 350x467 load size, st
 Gaussian noise, saliency high on objects) at one or more noise levels, or a real encoder.
 
 Speed: wall time of `segment_frame` (k-means + saliency vote + GrabCut + components + lifting) per frame,
-median over all frames, single process; the k-means part alone is timed on the same features.
+median over all frames, single process, and its CPU time (process_time: what an idle machine's wall time
+would be, as FAISS runs one thread and GrabCut one core); the k-means part alone is timed on the same
+features. The load average is recorded: on a shared machine wall times grow with it, CPU times much less.
 Quality: a detection is a true positive when its mask (at image resolution) has IoU >= 0.5 with a
 ground-truth object's visible mask (one-to-one, greedy by IoU). Recall counts the ground-truth objects the
 method is meant to find: visible area >= min_area at load size and not touching the image border.
@@ -129,13 +131,14 @@ def eligible_objects(ids: np.ndarray, load_shape: tuple[int, int], min_area: int
 
 
 def run_preset(frames, features, cfg: SegmentConfig) -> dict:
-    seconds, kmeans_seconds, ks = [], [], []
+    seconds, cpu_seconds, kmeans_seconds, ks = [], [], [], []
     tp = found = n_det = n_eligible = 0
     ious: list[float] = []
     for (seed, rgb, depth, ids, _, K), feats in zip(frames, features):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         dets, debug = segment_frame(rgb, depth, K, feats, cfg)
         seconds.append(time.perf_counter() - t0)
+        cpu_seconds.append(time.process_time() - c0)
         gh, gw = feats.grid_shape
         t0 = time.perf_counter()
         cluster_descriptors(feats.descriptors.reshape(gh * gw, -1), k_max=cfg.k_max, elbow_ratio=cfg.elbow_ratio,
@@ -151,6 +154,7 @@ def run_preset(frames, features, cfg: SegmentConfig) -> dict:
     return {
         "seconds_per_frame_median": round(float(np.median(seconds)), 4),
         "seconds_per_frame_p90": round(float(np.percentile(seconds, 90)), 4),
+        "cpu_seconds_per_frame_median": round(float(np.median(cpu_seconds)), 4),
         "kmeans_seconds_median": round(float(np.median(kmeans_seconds)), 4),
         "rest_seconds_median (GrabCut, components, lifting)": round(float(np.median(np.subtract(seconds, kmeans_seconds))), 4),
         "k_median": float(np.median(ks)),
@@ -173,8 +177,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--presets", default="paper,fast")
-    ap.add_argument("--variants", default="elbow_pick=previous",
-                    help="extra paper-preset variants, ';'-separated FIELD=VALUE lists ('' for none)")
+    ap.add_argument("--variants", default="elbow_pick=previous;preset=fast,nredo=3;grabcut_iterations=0",
+                    help="extra configurations over the paper defaults, ';'-separated FIELD=VALUE lists ('' for none)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "segment.json"))
     args = ap.parse_args(argv)
 
@@ -191,7 +195,7 @@ def main(argv: list[str] | None = None) -> None:
     for spec in filter(None, args.variants.split(";")):
         fields = dict(kv.split("=", 1) for kv in spec.split(","))
         typed = {k: type(getattr(SegmentConfig(), k))(v) for k, v in fields.items()}
-        configs[f"paper+{spec}"] = apply_preset(replace(SegmentConfig(), **typed))
+        configs[spec] = apply_preset(replace(SegmentConfig(), **typed))
 
     results = {}
     for level in levels:
