@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -10,8 +11,9 @@ import time
 
 import pytest
 
-from extract_helpers import save_checkpoint, store_bytes, tiny_vit, write_tum_folder
+from extract_helpers import save_checkpoint, store_bytes, tiny_vit, vits8_file, write_tum_folder  # noqa: F401
 from loss_slam_cli.cli import main
+from loss_slam_cli.encoder import weights
 
 
 @pytest.fixture(scope="module")
@@ -84,3 +86,21 @@ def test_resume_after_kill_gives_identical_files(tmp_path, tiny_file, capsys):
     code, _, err = cli(capsys, *command(data, tmp_path / "clean", tiny_file, "--every", "1"))
     assert code == 0, err
     assert store_bytes(tmp_path / "killed") == store_bytes(tmp_path / "clean")
+
+
+def test_naming_a_dino_encoder_downloads_its_weights(tmp_path, vits8_file, capsys, monkeypatch):
+    """`--encoder dino_vits8` with nothing local fetches the official file (here from a file:// release copy)."""
+    release = tmp_path / "release" / "dino_deitsmall8_pretrain"
+    release.mkdir(parents=True)
+    shutil.copyfile(vits8_file, release / "dino_deitsmall8_pretrain.pth")
+    monkeypatch.setattr(weights, "DINO_URL_ROOT", (tmp_path / "release").as_uri() + "/")
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch_home"))
+    data = write_tum_folder(tmp_path / "tum", n=1)
+    code, _, err = cli(capsys, "extract", data, "--out", tmp_path / "run", "--no-progress")
+    assert code == 2 and "--download" in err  # the default encoder never downloads unasked
+    code, out, err = cli(capsys, "extract", data, "--out", tmp_path / "run", "--encoder", "dino_vits8",
+                         "--load-size", "32", "--no-progress")  # fmt: skip
+    assert code == 0, err
+    assert (tmp_path / "torch_home" / "hub" / "checkpoints" / "dino_deitsmall8_pretrain.pth").is_file()
+    m = json.loads((tmp_path / "run" / "features" / "manifest.json").read_text())
+    assert m["runtime"]["weights"]["source"] == "download" and m["encoder"]["descriptor_dim"] == 384

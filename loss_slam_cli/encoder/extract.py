@@ -102,9 +102,9 @@ def extract_dataset(
     from loss_slam_cli.datasets import open_sequence
     from loss_slam_cli.encoder.registry import build_encoder, resolve_config
 
-    cfg = resolve_config(extract_cfg)
-    encoder = build_encoder(extract_cfg)
-    with open_sequence(dataset_path, dataset_cfg) as seq:
+    with open_sequence(dataset_path, dataset_cfg) as seq:  # first: a bad path fails before weights are read
+        cfg = resolve_config(extract_cfg)
+        encoder = build_encoder(extract_cfg)
         return extract_frames(seq, run_dir, encoder, cfg, overwrite=overwrite, progress=progress)
 
 
