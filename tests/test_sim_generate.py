@@ -95,6 +95,13 @@ def test_outputs_match_the_world_masks_and_oracle(tmp_path):
             assert mask[y0:y1, x0:x1].max() > 0
 
 
+def test_640x480_is_possible(tmp_path):
+    res = generate(tmp_path / "vga", SimConfig(seed=1, frames=2, width=640, height=480, objects=10))
+    frame = open_sequence(res.out)[1]
+    assert frame.rgb.shape == (480, 640, 3) and frame.K[0, 0] == 525.0
+    assert cv2.imread(str(res.out / "masks/000001.png"), cv2.IMREAD_UNCHANGED).shape == (480, 640)
+
+
 def test_same_seed_same_bytes_different_seed_different(tmp_path):
     for fmt in ("tum", "rosbag2"):
         cfg = SimConfig(seed=5, format=fmt, **TINY)
