@@ -132,12 +132,20 @@ def accuracy(weights: Path, rgb: np.ndarray, device: str) -> dict:
 def peak_memory_mb(weights: Path, preset: str, device: str) -> float:
     """Peak RSS of a fresh process that builds the encoder and extracts one image."""
     code = (
-        "import resource, sys; sys.path.insert(0, %r); import extract as b; rgb, _ = b.test_image(); "
+        "import sys; sys.path.insert(0, %r); import extract as b; rgb, _ = b.test_image(); "
         "b.encoder(__import__('pathlib').Path(%r), %r, preset=%r).features(rgb); "
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        "print(b.peak_rss_kb())"
     ) % (str(Path(__file__).parent), str(weights), device, preset)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     return round(int(out.strip().splitlines()[-1]) / 1024, 1)
+
+
+def peak_rss_kb() -> int:
+    """This process's peak resident set (VmHWM; ru_maxrss would carry over the parent's peak across exec)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1])
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
 def main() -> None:
@@ -210,7 +218,7 @@ def main() -> None:
         results["bf16_accuracy_fast"] = accuracy_fast(weights, rgb, device)
         results["peak_rss_mb"] = {p: peak_memory_mb(weights, p, device) for p in ("paper", "fast")}
     results["machine"]["load_average_at_end"] = os.getloadavg()[0]
-    results["bench_process_peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    results["bench_process_peak_rss_mb"] = round(peak_rss_kb() / 1024, 1)
     name = "extract.json" if device == "cpu" else "extract_cuda.json"
     write_text_atomic(RESULTS / name, json.dumps(results, indent=2) + "\n")
     print(json.dumps({k: results[k] for k in ("paper_to_bare_fp32_ratio", "bf16_accuracy_paper", "peak_rss_mb")}, indent=1))

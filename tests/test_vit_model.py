@@ -162,3 +162,16 @@ def test_forward_is_dino_cls_output_after_norm():
 def test_unknown_facet_is_rejected():
     with pytest.raises(ValueError, match="unknown facet"):
         tiny_vit().facets(torch.zeros(1, 3, 32, 32), 0, "keys")
+
+
+def test_interpolated_position_embedding_is_cached_only_while_the_parameter_is_unchanged():
+    model = tiny_vit()
+    with torch.inference_mode():
+        first = model.interpolate_pos_encoding(5, 6)
+        assert model.interpolate_pos_encoding(5, 6) is first
+    with torch.no_grad():
+        model.pos_embed.mul_(2.0)  # e.g. an optimiser step
+    with torch.inference_mode():
+        assert torch.allclose(model.interpolate_pos_encoding(5, 6)[:, 1:], 2 * first[:, 1:], atol=1e-5)
+    out = model.interpolate_pos_encoding(5, 6)  # with gradients: never cached, differentiable
+    assert out.requires_grad

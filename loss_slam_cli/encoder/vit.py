@@ -198,6 +198,19 @@ class VisionTransformer(nn.Module):
         side = int(math.sqrt(n))
         if grid_h == grid_w == side:
             return self.pos_embed
+        if torch.is_grad_enabled():
+            return self._interpolate_pos_encoding(grid_h, grid_w, side)
+        # Inference sees the same grids for every frame: keep results while the parameter is unchanged.
+        version = (self.pos_embed.data_ptr(), self.pos_embed._version, self.pos_embed.device, self.pos_embed.dtype)
+        cache = self.__dict__.setdefault("_pos_cache", {})
+        hit = cache.get((grid_h, grid_w))
+        if hit is None or hit[0] != version:
+            if len(cache) >= 8:
+                cache.clear()
+            hit = cache[(grid_h, grid_w)] = (version, self._interpolate_pos_encoding(grid_h, grid_w, side))
+        return hit[1]
+
+    def _interpolate_pos_encoding(self, grid_h: int, grid_w: int, side: int) -> torch.Tensor:
         cls_pos, patch_pos = self.pos_embed[:, :1], self.pos_embed[:, 1:]
         dim = self.pos_embed.shape[-1]
         patch_pos = F.interpolate(
