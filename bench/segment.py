@@ -197,30 +197,40 @@ def main(argv: list[str] | None = None) -> None:
         typed = {k: type(getattr(SegmentConfig(), k))(v) for k, v in fields.items()}
         configs[spec] = apply_preset(replace(SegmentConfig(), **typed))
 
+    frames_info = {"count": len(frames), "size": [args.width, args.height], "worlds": args.worlds}
     results = {}
     for level in levels:
         label = args.encoder if level is None else f"oracle(descriptor_noise={level})"
         t0 = time.perf_counter()
         features = [make_features(encoder, args.encoder, f[1], f[4], level or 0.0, i) for i, f in enumerate(frames)]
         feature_seconds = (time.perf_counter() - t0) / len(frames)
-        results[label] = {"feature_seconds_per_frame": round(feature_seconds, 4)}
+        f0 = features[0]
+        results[label] = {
+            "frames": {**frames_info, "load_shape": list(f0.load_shape),
+                       "grid": f"{f0.grid_shape[0]}x{f0.grid_shape[1]}, stride {f0.stride}, patch {f0.patch_size}"},
+            "feature_seconds_per_frame": round(feature_seconds, 4),
+        }
         for name, cfg in configs.items():
             results[label][name] = run_preset(frames, features, cfg)
             print(label, name, json.dumps(results[label][name]), flush=True)
-
-    paper_key = next(iter(results))
     info["load_average_at_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    for r in results.values():
+        r["machine"] = info
+
+    # one file for every encoder benchmarked: a run replaces its own entries and keeps the others
+    out = Path(args.out)
+    try:
+        previous = json.loads(out.read_text(encoding="utf-8")).get("results", {})
+    except (OSError, ValueError):
+        previous = {}
+    merged = {**previous, **results}
     doc = {
         "benchmark": "segment",
-        "machine": info,
-        "frames": {"count": len(frames), "size": [args.width, args.height], "worlds": args.worlds,
-                   "load_shape": list(load_shape_for((args.height, args.width), 350)), "grid": "86x115, stride 4, patch 8"},
         "goal": "<= 0.3 s/frame at the paper preset on 2 cores, k-means + GrabCut included",
+        "quality": f"recall / precision at IoU >= {IOU_MATCH} against the sim's ground-truth masks",
         "configs": {name: asdict(cfg) for name, cfg in configs.items()},
-        "results": results,
-        "paper_preset_seconds_per_frame": results[paper_key].get("paper", {}).get("seconds_per_frame_median"),
+        "results": merged,
     }
-    out = Path(args.out)
     write_text_atomic(out, json.dumps(doc, indent=2) + "\n")
     print(f"wrote {out}")
 

@@ -32,6 +32,7 @@ class OpenSetDebug:
     label_image: np.ndarray  # cluster id per load-size pixel
     mean_saliency: np.ndarray
     salient: list[int]
+    saliency_threshold: float = 0.0
     instances: list[Instance] = field(default_factory=list)  # kept components, in detection order
     lifted: list[bool] = field(default_factory=list)  # per instance: had valid depth (is a detection)
     counts: ComponentCounts = field(default_factory=ComponentCounts)
@@ -91,7 +92,7 @@ def segment_frame(
     salient = salient_clusters(mean_saliency, cfg.saliency_threshold)
     label_image = grid_to_image(grid_labels, features.load_shape, features.patch_size, features.stride)
     image = resize_rgb(rgb, features.load_shape)
-    debug = OpenSetDebug(clustering, image, label_image, mean_saliency, salient)
+    debug = OpenSetDebug(clustering, image, label_image, mean_saliency, salient, cfg.saliency_threshold)
 
     detections: list[Detection] = []
     for c in salient:

@@ -91,7 +91,7 @@ def open_set_overlay(debug: OpenSetDebug, detections: list[Detection]) -> np.nda
     return np.hstack(
         [
             _titled(clusters, f"k = {debug.clustering.k} clusters"),
-            _titled(salient, f"salient (> thr): {sal_text}"),
+            _titled(salient, f"salient (mean > {debug.saliency_threshold:g}): {sal_text}"),
             _titled(inst, f"{n_det} objects, {debug.dropped_no_depth} without depth"),
         ]
     )
