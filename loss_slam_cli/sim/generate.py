@@ -12,7 +12,8 @@ OUT holds, when done:
     masks.txt             `timestamp masks/NNNNNN.png` per keyframe (like TUM's rgb.txt)
     detections_oracle.jsonl  ground-truth objects as detections (sim/oracle.py), for the back end
 
-Frames are rendered lazily while the writer consumes them, so memory does not grow with the frame count.
+Frames are rendered lazily while the writer consumes them: one image is in memory at a time (the oracle
+then reads the masks back; at the time of writing it holds them all, ~150 kB per 320x240 keyframe).
 Everything is written into a temporary folder beside OUT and renamed into place at the end.
 Deterministic: the same options give byte-identical files.
 """
@@ -29,11 +30,11 @@ from typing import Callable, Iterator
 import numpy as np
 
 from loss_slam_cli.config import SimConfig
-from loss_slam_cli.errors import UsageError
+from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.frame import Frame
+from loss_slam_cli.sim.keyframes import render_keyframes
 from loss_slam_cli.sim.noisy_odometry import add_odometry_noise
 from loss_slam_cli.sim.path import loop_trajectory
-from loss_slam_cli.sim.keyframes import render_keyframes
 from loss_slam_cli.sim.render import RenderParams, default_intrinsics
 from loss_slam_cli.sim.world import World, make_world
 from loss_slam_cli.trajectory import Trajectory, write_tum
@@ -80,8 +81,13 @@ def render_params(cfg: SimConfig) -> RenderParams:
     return RenderParams(rgb_noise=cfg.image_noise, max_range=cfg.max_range)
 
 
+def mask_file(index: int) -> str:
+    return f"{index:06d}.png"
+
+
 def mask_name(index: int) -> str:
-    return f"{MASKS_DIR}/{index:06d}.png"
+    """Path of keyframe index's mask, relative to OUT."""
+    return f"{MASKS_DIR}/{mask_file(index)}"
 
 
 def _png(image: np.ndarray) -> bytes:
@@ -109,8 +115,6 @@ class MaskFolder:
             raise IndexError(index)
         mask = cv2.imread(str(self.out / mask_name(index)), cv2.IMREAD_UNCHANGED)
         if mask is None:
-            from loss_slam_cli.errors import InputError
-
             raise InputError(self.out / mask_name(index), "cannot read the instance mask")
         return mask
 
@@ -127,7 +131,7 @@ def render_frames(world: World, gt: Trajectory, K: np.ndarray, cfg: SimConfig, m
     views = render_keyframes(world, gt.poses(), K, cfg.width, cfg.height, cfg.seed, render_params(cfg))
     for i, (t, (rgb, depth, ids)) in enumerate(zip(gt.timestamps, views)):
         if masks_dir is not None:
-            (masks_dir / f"{i:06d}.png").write_bytes(_png(ids))
+            (masks_dir / mask_file(i)).write_bytes(_png(ids))
         if progress:
             progress("render", i + 1, len(gt))
         yield Frame(float(t), rgb, depth, K.copy())
