@@ -18,48 +18,48 @@ def register(app: typer.Typer) -> None:
         ctx: typer.Context,
         run: Path = typer.Argument(..., help="Run folder holding features/ (from `loss-slam extract`)."),
         dataset: Optional[Path] = typer.Argument(
-            None, help="The RGB-D sequence (TUM folder, .bag, ROS2 bag dir, .mcap). [default: the one extract used]"
+            None, help="The RGB-D sequence (TUM folder, .bag, ROS2 bag dir, .mcap). \\[default: the one extract used]"
         ),
         fmt: Optional[str] = typer.Option(None, "--format", help="Dataset format: auto | tum | rosbag1 | rosbag2 | mcap."),
         preset: Optional[str] = typer.Option(
             None, "--preset", help="paper | fast (fast: GrabCut on a box around each mask, not the whole image)."
         ),
-        k_max: Optional[int] = typer.Option(None, "--k-max", help="Largest k tried. [default: 14]", rich_help_panel=_ALGO),
+        k_max: Optional[int] = typer.Option(None, "--k-max", help="Largest k tried. \\[default: 14]", rich_help_panel=_ALGO),
         elbow_ratio: Optional[float] = typer.Option(
-            None, "--elbow-ratio", help="Stop at the first k with SSD[k] > ratio * SSD[k-1]. [default: 0.975]",
+            None, "--elbow-ratio", help="Stop at the first k with SSD\\[k] > ratio * SSD\\[k-1]. \\[default: 0.975]",
             rich_help_panel=_ALGO,
         ),
         elbow_pick: Optional[str] = typer.Option(
-            None, "--elbow-pick", help="stop: take that k (authors) | previous: take k - 1. [default: stop]",
+            None, "--elbow-pick", help="stop: take that k (authors) | previous: take k - 1. \\[default: stop]",
             rich_help_panel=_ALGO,
         ),
         train_every: Optional[int] = typer.Option(
-            None, "--train-every", help="Train k-means on every N-th descriptor. [default: 10]", rich_help_panel=_ALGO
+            None, "--train-every", help="Train k-means on every N-th descriptor. \\[default: 10]", rich_help_panel=_ALGO
         ),
-        niter: Optional[int] = typer.Option(None, "--niter", help="k-means iterations. [default: 300]", rich_help_panel=_ALGO),
-        nredo: Optional[int] = typer.Option(None, "--nredo", help="k-means restarts. [default: 10]", rich_help_panel=_ALGO),
-        seed: Optional[int] = typer.Option(None, "--seed", help="k-means and GrabCut seed. [default: 0]", rich_help_panel=_ALGO),
-        threads: Optional[int] = typer.Option(None, "--threads", help="FAISS threads. [default: 1]", rich_help_panel=_ALGO),
+        niter: Optional[int] = typer.Option(None, "--niter", help="k-means iterations. \\[default: 300]", rich_help_panel=_ALGO),
+        nredo: Optional[int] = typer.Option(None, "--nredo", help="k-means restarts. \\[default: 10]", rich_help_panel=_ALGO),
+        seed: Optional[int] = typer.Option(None, "--seed", help="k-means and GrabCut seed. \\[default: 0]", rich_help_panel=_ALGO),
+        threads: Optional[int] = typer.Option(None, "--threads", help="FAISS threads. \\[default: 1]", rich_help_panel=_ALGO),
         saliency_threshold: Optional[float] = typer.Option(
-            None, "--saliency-threshold", help="A cluster is salient when its mean saliency is above. [default: 0.11]",
+            None, "--saliency-threshold", help="A cluster is salient when its mean saliency is above. \\[default: 0.11]",
             rich_help_panel=_ALGO,
         ),
         erosion_kernel: Optional[int] = typer.Option(
-            None, "--erosion-kernel", help="Square erosion kernel, px at load size. [default: 7]", rich_help_panel=_ALGO
+            None, "--erosion-kernel", help="Square erosion kernel, px at load size. \\[default: 7]", rich_help_panel=_ALGO
         ),
         grabcut_iterations: Optional[int] = typer.Option(
-            None, "--grabcut-iterations", help="GrabCut iterations (0 = no GrabCut). [default: 5]", rich_help_panel=_ALGO
+            None, "--grabcut-iterations", help="GrabCut iterations (0 = no GrabCut). \\[default: 5]", rich_help_panel=_ALGO
         ),
         grabcut_roi_margin: Optional[int] = typer.Option(
             None, "--grabcut-roi-margin", help="0 = GrabCut on the whole image; N = on the mask's box grown by N px.",
             rich_help_panel=_ALGO,
         ),
         min_area: Optional[int] = typer.Option(
-            None, "--min-area", help="Drop instances smaller than this, px at load size. [default: 1000]",
+            None, "--min-area", help="Drop instances smaller than this, px at load size. \\[default: 1000]",
             rich_help_panel=_ALGO,
         ),
         drop_border: Optional[bool] = typer.Option(
-            None, "--drop-border/--keep-border", help="Drop instances touching the image border. [default: drop]",
+            None, "--drop-border/--keep-border", help="Drop instances touching the image border. \\[default: drop]",
             rich_help_panel=_ALGO,
         ),
         detections: Optional[Path] = typer.Option(
@@ -67,13 +67,13 @@ def register(app: typer.Typer) -> None:
             rich_help_panel=_CLOSED,
         ),
         num_classes: Optional[int] = typer.Option(
-            None, "--num-classes", help="One-hot latent size. [default: from the file]", rich_help_panel=_CLOSED
+            None, "--num-classes", help="One-hot latent size. \\[default: from the file]", rich_help_panel=_CLOSED
         ),
         min_score: Optional[float] = typer.Option(
-            None, "--min-score", help="Ignore external detections scored below. [default: 0]", rich_help_panel=_CLOSED
+            None, "--min-score", help="Ignore external detections scored below. \\[default: 0]", rich_help_panel=_CLOSED
         ),
         max_time_diff: Optional[float] = typer.Option(
-            None, "--max-time-diff", help="s, matching the file's timestamps to frames. [default: 0.02]",
+            None, "--max-time-diff", help="s, matching the file's timestamps to frames. \\[default: 0.02]",
             rich_help_panel=_CLOSED,
         ),
         overlays: Optional[Path] = typer.Option(
@@ -85,7 +85,7 @@ def register(app: typer.Typer) -> None:
             rich_help_panel=_OUT,
         ),
         out: Optional[Path] = typer.Option(
-            None, "--out", help="Detections file. [default: RUN/detections.jsonl, closed-set: RUN/detections_closed_set.jsonl]",
+            None, "--out", help="Detections file. \\[default: RUN/detections.jsonl, closed-set: RUN/detections_closed_set.jsonl]",
             rich_help_panel=_OUT,
         ),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar.", rich_help_panel=_OUT),

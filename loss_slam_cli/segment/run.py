@@ -194,7 +194,7 @@ def _progress(enabled: bool, total: int, label: str):
 
     return Progress(
         TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-        TextColumn("{task.fields[note]}"), console=Console(stderr=True), transient=False,
+        TextColumn("{task.fields[note]}"), console=Console(stderr=True), transient=True,
     )
 
 
