@@ -36,6 +36,11 @@ def _titled(panel: np.ndarray, title: str) -> np.ndarray:
     import cv2
 
     bar = np.full((_TITLE_HEIGHT, panel.shape[1], 3), 30, np.uint8)
+    fits = lambda t: cv2.getTextSize(t, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)[0][0] <= panel.shape[1] - 12  # noqa: E731
+    if not fits(title):
+        while len(title) > 1 and not fits(title + " ..."):
+            title = title[:-1]
+        title = title.rstrip(", ") + " ..."
     cv2.putText(bar, title, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
     return np.vstack([bar, panel])
 
@@ -45,6 +50,7 @@ def _label(img: np.ndarray, text: str, x: int, y: int, colour: tuple[int, int, i
 
     (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
     y = max(y, th + 4)
+    x = max(min(x, img.shape[1] - tw - 4), 0)
     cv2.rectangle(img, (x, y - th - 4), (x + tw + 4, y), colour, -1)
     cv2.putText(img, text, (x + 2, y - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
 
