@@ -44,6 +44,14 @@ class Interrupting(MemorySequence):
         return super().__getitem__(index)
 
 
+class Shifted(MemorySequence):
+    """Another recording of the same frames: its stamps are 5 s later."""
+
+    def __getitem__(self, index: int) -> Frame:
+        f = super().__getitem__(index)
+        return Frame(f.timestamp + 5.0, f.rgb, f.depth, f.K)
+
+
 def test_interrupted_run_resumes_and_matches_a_fresh_run(tmp_path, frames):
     run = run_dir(tmp_path, frames)
     with pytest.raises(KeyboardInterrupt):
@@ -105,11 +113,8 @@ def test_dataset_problems_are_clear_errors(tmp_path, frames):
     run = run_dir(tmp_path, frames[:1])
     with pytest.raises(UsageError, match="give the DATASET"):
         segment_run(run, None, None, FAST, progress=False, sequence=MemorySequence(frames[:1]))
-    shifted = MemorySequence(frames[:1], dt=0.2)
-    shifted.__class__ = type("Shifted", (MemorySequence,), {
-        "__getitem__": lambda self, i: Frame(5.0, frames[0].rgb, frames[0].depth, frames[0].K)})
-    with pytest.raises(InputError, match="another dataset"):
-        segment_run(run, "memory", None, FAST, progress=False, sequence=shifted)
+    with pytest.raises(InputError, match="another dataset"):  # frame 0 of this dataset is at t = 5 s, not 0
+        segment_run(run, "memory", None, FAST, progress=False, sequence=Shifted(frames[:1]))
     with pytest.raises(InputError, match="no feature store"):
         segment_run(tmp_path / "empty", "memory", None, FAST, progress=False, sequence=MemorySequence(frames))
 

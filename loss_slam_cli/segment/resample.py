@@ -49,10 +49,3 @@ def resize_rgb(rgb: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     shrink = shape[0] < rgb.shape[0] and shape[1] < rgb.shape[1]
     out = cv2.resize(rgb, (shape[1], shape[0]), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
     return np.ascontiguousarray(out)
-
-
-def scale_pixel(u: float, v: float, src_shape: tuple[int, int], dst_shape: tuple[int, int]) -> tuple[float, float]:
-    """Pixel coordinates (index convention: centre of pixel (x, y) is (x, y)) from one resolution to another."""
-    sx = dst_shape[1] / src_shape[1]
-    sy = dst_shape[0] / src_shape[0]
-    return (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5
