@@ -12,8 +12,13 @@ Per encoder and preset:
     positive when both objects have the same appearance (texture): (b1) the mean descriptor inside each
     ground-truth mask (segmentation-independent, as the issue measured); (b2) the pipeline's latent (the
     k-means centroid of the detection's cluster) of each matched detection.
-(c) the end-to-end noise sweep is bench/slam's job once `slam` runs on these features (see the JSON).
+(c) end to end: a sim world of the sample's shape (seed 77, 84 keyframes, 3 loops, 320x240), extract +
+    segment with tiny_dino and classic at their chosen presets, then `loss-slam experiment noise-sweep`
+    (odometry noise x1..5, unaligned translation APE of noisy odometry, geometric-only and open-set ML/MM/EM).
 `raw_patches` (8x8 RGB patches, ImageNet-normalised) has no saliency of its own: it borrows classic's.
+`oracle` (ground-truth region codes, segment/oracle_features.py) is segment's own ceiling on these frames:
+segment drops components touching the image border and those under min_area at load size, so (a) is also
+given over the objects that do not touch the border.
 """
 
 from __future__ import annotations
@@ -124,6 +129,7 @@ def encoders(presets: list[str], tiny_weights: str) -> dict[tuple[str, str], Cal
         out[("random_vit", p)] = lambda p=p: random_vit_like(build_tiny_dino(tiny_config(p, tiny_weights)),
                                                               tiny_config(p, tiny_weights))
         out[("raw_patches", p)] = lambda p=p: RawPatchEncoder(**CLASSIC_PRESETS[p])
+        out[("oracle", p)] = lambda p=p: OracleEncoder(**CLASSIC_PRESETS[p])
     return out
 
 
@@ -167,10 +173,38 @@ def unit(v: np.ndarray) -> np.ndarray:
     return v / max(float(np.linalg.norm(v)), 1e-12)
 
 
+class OracleEncoder:
+    """The ceiling: segment/oracle_features.py's ground-truth region codes and object saliency, at a load size
+    and stride like the others' (needs the frame's instance ids, so it is told the frame first)."""
+
+    name = "oracle"
+
+    def __init__(self, load_size: int, stride: int):
+        self.load_size, self.stride = load_size, stride
+        self.frame: BenchFrame | None = None
+
+    def describe(self) -> dict[str, Any]:
+        return {"encoder": self.name, "load_size": self.load_size, "stride": self.stride}
+
+    def features(self, rgb: np.ndarray) -> DenseFeatures:
+        from loss_slam_cli.segment.oracle_features import load_shape_for, oracle_features
+
+        assert self.frame is not None and self.frame.rgb is rgb
+        ff = oracle_features(self.frame.ids, load_shape=load_shape_for(self.frame.ids.shape, self.load_size),
+                             stride=self.stride, seed=self.frame.index)
+        return DenseFeatures(ff.descriptors.astype(np.float32), ff.saliency, ff.load_shape, ff.patch_size, ff.stride)
+
+
+def touches_border(mask: np.ndarray) -> bool:
+    return bool(mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+
+
 @dataclass
 class Tally:
     objects: int = 0
     recovered: int = 0
+    inner_objects: int = 0  # not touching the image border (segment drops border components by design)
+    inner_recovered: int = 0
     detections: int = 0
     matched_detections: int = 0
     encode_s: list[float] = field(default_factory=list)
@@ -183,6 +217,8 @@ def evaluate(make: Callable[[], Any], frames: list[BenchFrame], seg_cfg: Segment
     enc = make()
     t = Tally()
     for fr in frames:
+        if isinstance(enc, OracleEncoder):
+            enc.frame = fr
         t0 = time.perf_counter()
         f = enc.features(fr.rgb)
         t.encode_s.append(time.perf_counter() - t0)
@@ -214,8 +250,11 @@ def evaluate(make: Callable[[], Any], frames: list[BenchFrame], seg_cfg: Segment
                 if iou > best:
                     best, best_k = iou, k
             t.objects += 1
+            inner = not touches_border(gt)
+            t.inner_objects += inner
             if best >= IOU_MATCH:
                 t.recovered += 1
+                t.inner_recovered += inner
                 matched_det.add(best_k)
                 t.latent_items.append((fr.world, fr.index, fr.appearance[obj], unit(latents[best_k])))
             cells = ids_grid == obj
@@ -226,6 +265,8 @@ def evaluate(make: Callable[[], Any], frames: list[BenchFrame], seg_cfg: Segment
         "describe": _jsonable(enc.describe()),
         "objects": t.objects,
         "recall": t.recovered / max(t.objects, 1),
+        "inner_objects": t.inner_objects,
+        "recall_not_touching_border": t.inner_recovered / max(t.inner_objects, 1),
         "detections": t.detections,
         "precision": t.matched_detections / max(t.detections, 1),
         "auc_mean_descriptor": pair_auc(t.gt_items),
@@ -255,9 +296,59 @@ def choose(results: dict[str, dict[str, dict[str, Any]]]) -> dict[str, Any]:
                       "auc_latent": r["auc_latent"]["auc"], "precision": r["precision"],
                       "encode_s_median": r["encode_s_median"]}
     shippable = {k: v for k, v in best.items() if k in ("tiny_dino", "classic")}
+    if "oracle" in best:
+        for v in best.values():
+            v["recall_over_oracle"] = v["recall"] / max(best["oracle"]["recall"], 1e-9)
     default = max(shippable, key=lambda k: shippable[k]["recall"] * np.nan_to_num(shippable[k]["auc_latent"]))
     return {"per_encoder": best, "offline_default": default,
             "rule": "offline default = the shippable encoder (tiny_dino | classic) with the larger recall x latent AUC"}
+
+
+SWEEP_WORLD = dict(seed=77, frames=84, loops=3, width=320, height=240, objects=20)  # the sample's shape, unseen seed
+
+
+def cli(*args: str) -> None:
+    import subprocess
+
+    res = subprocess.run([sys.executable, "-m", "loss_slam_cli", *args], capture_output=True, text=True, cwd=ROOT)
+    if res.returncode != 0:
+        raise RuntimeError(f"loss-slam {' '.join(args)} failed: {res.stderr.strip()[-500:]}")
+
+
+def noise_sweep(encoders: dict[str, str], tiny_weights: str, workdir: Path, seeds: int) -> dict[str, Any]:
+    """(c) extract + segment with each encoder (at its chosen preset), then `experiment noise-sweep`."""
+    world = workdir / "world"
+    w = SWEEP_WORLD
+    cli("sim", str(world), "--seed", str(w["seed"]), "--frames", str(w["frames"]), "--loops", str(w["loops"]),
+        "--width", str(w["width"]), "--height", str(w["height"]), "--objects", str(w["objects"]), "--force")
+    out: dict[str, Any] = {"world": dict(w)}
+    for name, preset in encoders.items():
+        cfg = workdir / f"{name}.toml"
+        weights = f'weights = "{tiny_weights}"\n' if name == "tiny_dino" and tiny_weights else ""
+        cfg.write_text(f'[extract]\nencoder = "{name}"\npreset = "{preset}"\n{weights}')
+        run = workdir / f"run_{name}"
+        t0 = time.time()
+        cli("--config", str(cfg), "experiment", "noise-sweep", str(world), "--out", str(run), "--multipliers", "1..5",
+            "--seeds", str(seeds), "--no-progress")
+        doc = json.loads((run / "noise_sweep.json").read_text())
+        summary = doc["summary"]
+        table = {}
+        for m in summary["odometry"]:
+            row = {v: summary[v][m]["ape_unaligned_mean_m"] for v in summary if m in summary[v]}
+            row["em_da_precision"] = summary.get("em", {}).get(m, {}).get("da_precision")
+            row["em_da_recall"] = summary.get("em", {}).get(m, {}).get("da_recall")
+            table[m] = row
+        out[name] = {
+            "preset": preset,
+            "keyframes": doc["keyframes"],
+            "ape_unaligned_m": table,
+            "em_beats_odometry_at_every_multiplier": all(r["em"] < r["odometry"] for r in table.values()),
+            "em_beats_geometric_at_every_multiplier": all(r["em"] < r["geometric"] for r in table.values()),
+            "wall_seconds": round(time.time() - t0, 1),
+        }
+        print(f"sweep {name}: " + "  ".join(f"x{m}: odo {r['odometry']:.3f} geo {r['geometric']:.3f} em {r['em']:.3f}"
+                                            for m, r in table.items()), flush=True)
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -265,11 +356,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--worlds", type=int, default=len(BENCH_SEEDS))
     ap.add_argument("--frames", type=int, default=5, help="frames per world")
     ap.add_argument("--presets", default="paper,fast")
-    ap.add_argument("--encoders", default="tiny_dino,classic,random_vit,raw_patches")
+    ap.add_argument("--encoders", default="tiny_dino,classic,random_vit,raw_patches,oracle")
     ap.add_argument("--tiny", default="", help="weights for the tiny_dino slot (default: the shipped model)")
     ap.add_argument("--segment-preset", default="paper")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "encoder.json"))
+    ap.add_argument("--sweep-seeds", type=int, default=2, help="(c) odometry seeds per multiplier; 0 = skip (c)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     seeds = BENCH_SEEDS[: args.worlds]
@@ -283,9 +375,17 @@ def main(argv: list[str] | None = None) -> None:
             continue
         r = evaluate(make, frames, seg_cfg)
         results.setdefault(name, {})[preset] = r
-        print(f"{name:12s} {preset:6s} recall {r['recall']:.3f}  precision {r['precision']:.3f}  "
+        print(f"{name:12s} {preset:6s} recall {r['recall']:.3f} (inner {r['recall_not_touching_border']:.3f})  precision {r['precision']:.3f}  "
               f"AUC(mean desc) {r['auc_mean_descriptor']['auc']:.3f}  AUC(latent) {r['auc_latent']['auc']:.3f}  "
               f"encode {r['encode_s_median']:.2f}s  segment {r['segment_s_median']:.2f}s", flush=True)
+    choice = choose(results) if {"tiny_dino", "classic"} <= set(results) else None
+    sweep: Any = "skipped (--sweep-seeds 0)"
+    if args.sweep_seeds > 0 and choice is not None:
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="bench_encoder_") as tmp:
+            chosen = {k: choice["per_encoder"][k]["preset"] for k in ("tiny_dino", "classic")}
+            sweep = noise_sweep(chosen, args.tiny, Path(tmp), args.sweep_seeds)
     report = {
         "bench": "encoder",
         "machine": machine(),
@@ -294,8 +394,8 @@ def main(argv: list[str] | None = None) -> None:
                   "tiny_weights": args.tiny or "shipped loss_slam_cli/models/tiny_dino.pth",
                   "goals": {"recall": 0.8, "auc": 0.95}},
         "results": results,
-        "choice": choose(results) if {"tiny_dino", "classic"} <= set(results) else None,
-        "end_to_end_noise_sweep": "not measured here: see bench/slam (needs slam on these encoders' features)",
+        "choice": choice,
+        "end_to_end_noise_sweep": sweep,
         "wall_seconds": round(time.time() - t0, 1),
     }
     write_text_atomic(args.out, json.dumps(report, indent=2) + "\n")

@@ -170,7 +170,7 @@ class ClassicEncoder:
 
 # chosen by bench/encoder.py (bench/results/encoder.json)
 CLASSIC_PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"load_size": 240, "stride": 4},
+    "paper": {"load_size": 350, "stride": 4},
     "fast": {"load_size": 240, "stride": 8},
 }
 

@@ -19,7 +19,7 @@ TINY_DINO = "tiny_dino"
 
 # chosen by bench/encoder.py (bench/results/encoder.json); saliency_heads None = all of the model's heads
 TINY_DINO_PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"load_size": 240, "stride": 4, "saliency_heads": None, "saliency_scale": 1.0, "saliency_stride": 4},
+    "paper": {"load_size": 350, "stride": 4, "saliency_heads": None, "saliency_scale": 0.5, "saliency_stride": 8},
     "fast": {"load_size": 240, "stride": 8, "saliency_heads": None, "saliency_scale": 1.0, "saliency_stride": 8},
 }
 
