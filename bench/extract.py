@@ -9,8 +9,8 @@ Measured in one run, interleaved so that a shared machine's load hits all of the
 - bare fp32: `VisionTransformer.forward` (all 12 blocks) at the paper's grid (350 x 466, stride 4);
 - the paper preset (`dtype auto`: bfloat16 where the CPU has it) and the fast preset, full `features()` calls
   (resize, both passes, saliency) per image;
-- descriptor cosine and saliency difference, bfloat16 against float32, and whether the paper's clustering
-  (segment/cluster.py: k-means + elbow) gives the same k and labels;
+- descriptor cosine and saliency difference, bfloat16 against float32, and whether the segment stage
+  (segment/open_set.py: k-means + elbow, saliency vote, GrabCut) gives the same clusters and instances;
 - the same accuracy check on a "peaky" random ViT (linear weights x4: attention far from uniform, activations
   larger), a harder case for bfloat16 than the near-uniform attention of a fresh init;
 - peak resident memory of a fresh process extracting one image with each preset.
@@ -96,22 +96,42 @@ def cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (a * b).sum(1) / np.linalg.norm(a, axis=1) / np.linalg.norm(b, axis=1)
 
 
-def same_segmentation(exact: np.ndarray, approx: np.ndarray) -> dict:
-    """The paper's clustering on both: chosen k, and the share of descriptors with matching labels."""
-    from scipy.optimize import linear_sum_assignment
+def same_segmentation(rgb: np.ndarray, exact, approx) -> dict:
+    """The segment stage (k-means + elbow, saliency vote, GrabCut, components) on both feature sets, as stored
+    (float16 descriptors): chosen k, salient clusters, instances and their mask IoU; and the share of bfloat16
+    descriptors that fall in the same cluster as their float32 twins under the float32 centroids."""
+    from loss_slam_cli.config import SegmentConfig
+    from loss_slam_cli.encoder.store import FrameFeatures
+    from loss_slam_cli.segment.cluster import l2_normalise
+    from loss_slam_cli.segment.open_set import segment_frame
 
-    from loss_slam_cli.segment.cluster import cluster_descriptors
+    depth = np.full(rgb.shape[:2], 2.0, np.float32)
+    K = np.array([[525.0, 0, 319.5], [0, 525.0, 239.5], [0, 0, 1]])
 
-    a = cluster_descriptors(exact.reshape(-1, exact.shape[-1]))
-    b = cluster_descriptors(approx.reshape(-1, approx.shape[-1]))
-    k = max(a.labels.max(), b.labels.max()) + 1
-    overlap = np.zeros((k, k), np.int64)
-    np.add.at(overlap, (a.labels, b.labels), 1)
-    rows, cols = linear_sum_assignment(-overlap)
+    def segment(f):
+        stored = FrameFeatures(0, 0.0, f.descriptors.astype(np.float16), f.saliency, f.load_shape, f.patch_size, f.stride)
+        return segment_frame(rgb, depth, K, stored, SegmentConfig())[1]
+
+    a, b = segment(exact), segment(approx)
+    d = exact.descriptors.shape[-1]
+    assigned = (l2_normalise(approx.descriptors.reshape(-1, d)) @ a.clustering.centroids.T).argmax(1)
+    ious = []
+    for inst in a.instances:
+        best = 0.0
+        for other in b.instances:
+            union = np.count_nonzero(inst.mask | other.mask)
+            best = max(best, np.count_nonzero(inst.mask & other.mask) / union if union else 0.0)
+        ious.append(best)
     return {
-        "k_float32": int(a.labels.max() + 1),
-        "k_bfloat16": int(b.labels.max() + 1),
-        "label_agreement": round(float(overlap[rows, cols].sum() / len(a.labels)), 5),
+        "k_float32": a.clustering.k,
+        "k_bfloat16": b.clustering.k,
+        "salient_float32": a.salient,
+        "salient_bfloat16": b.salient,
+        "instances_float32": len(a.instances),
+        "instances_bfloat16": len(b.instances),
+        "instance_best_iou_min": round(min(ious), 4) if ious else None,
+        "instance_best_iou_mean": round(float(np.mean(ious)), 4) if ious else None,
+        "assignment_agreement_under_float32_centroids": round(float((assigned == a.clustering.labels).mean()), 5),
     }
 
 
@@ -125,7 +145,7 @@ def accuracy(weights: Path, rgb: np.ndarray, device: str) -> dict:
         "descriptor_cosine_mean": round(float(c.mean()), 6),
         "saliency_max_abs_diff": round(float(np.abs(exact.saliency - approx.saliency).max()), 5),
         "saliency_mean_abs_diff": round(float(np.abs(exact.saliency - approx.saliency).mean()), 6),
-        "segmentation": same_segmentation(exact.descriptors, approx.descriptors),
+        "segmentation": same_segmentation(rgb, exact, approx),
     }
 
 

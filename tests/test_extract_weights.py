@@ -32,7 +32,7 @@ def test_official_urls():
 
 def test_vits8_checkpoint_loads_into_dino_vits8(vits8_file):
     path = vits8_file
-    encoder = build_encoder(ExtractConfig(weights=str(path)))
+    encoder = build_encoder(ExtractConfig(weights=str(path), dtype="float32"))
     expected = torch.load(path, weights_only=True)
     got = encoder.model.state_dict()
     assert all(torch.equal(got[k], v) for k, v in expected.items())

@@ -129,6 +129,12 @@ class ViTDenseEncoder:
         self.model = model.eval().to(settings.device)
         for p in self.model.parameters():
             p.requires_grad_(False)
+        if settings.dtype == "bfloat16":
+            # What autocast would do to these weights on every call (frozen weights are not in its cast cache);
+            # LayerNorms, position embedding and CLS token stay float32, as under autocast.
+            for module in self.model.modules():
+                if isinstance(module, (torch.nn.Linear, torch.nn.Conv2d)):
+                    module.to(torch.bfloat16)
 
     @property
     def weights_origin(self) -> dict[str, str]:

@@ -129,7 +129,7 @@ def extract_frames(
     stamp_of = dict(zip(manifest["frames"], manifest["timestamps"]))
     done = {i for i in frames if _is_done(store, i, stamp_of[i])}
     computed, started = 0, time.perf_counter()
-    with _progress_bar(progress, total=len(frames), done=len(done)) as advance:
+    with _ProgressBar(progress, total=len(frames), done=len(done)) as advance:
         for batch in _batches(frames, cfg.batch_size):
             todo = [i for i in batch if i not in done]
             if not todo:
@@ -167,12 +167,13 @@ def build_manifest(
     runtime = {name: parameters.pop(name) for name in RUNTIME_FIELDS}
     runtime["weights"] = getattr(encoder, "weights_origin", {"path": cfg.weights})
     runtime.update(torch=torch.__version__, threads=torch.get_num_threads())
+    description = encoder.describe()
     return {
         "format": MANIFEST_FORMAT,
         "version": MANIFEST_VERSION,
         "package_version": __version__,
-        "encoder": encoder.describe(),
-        "weights_sha256": encoder.describe().get("weights_sha256", ""),
+        "encoder": description,
+        "weights_sha256": description.get("weights_sha256", ""),
         "parameters": parameters,
         "dataset": {"path": str(Path(source.path).resolve()), "format": source.format, "frames": len(source)},
         "frames": frames,
@@ -250,7 +251,7 @@ def _batches(frames: list[int], size: int) -> Iterator[list[int]]:
         yield frames[start : start + size]
 
 
-class _progress_bar:
+class _ProgressBar:
     """A rich progress bar on stderr (frames, frames/s, ETA); `advance(n)` per encoded batch."""
 
     def __init__(self, enabled: bool, total: int, done: int):
