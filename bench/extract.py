@@ -195,7 +195,7 @@ def main() -> None:
         weights = random_vits8(Path(tmp) / "vits8.pth")
         paper = encoder(weights, device)  # dtype auto
         fast = encoder(weights, device, preset="fast")
-        bare = paper.model
+        bare = encoder(weights, device, dtype="float32").model  # the same ViT, float32 weights
         shape = load_shape(rgb.shape[:2], 350)
         x = torch.from_numpy(normalize(resize_rgb(rgb, shape))[None]).to(device)
 
