@@ -8,10 +8,13 @@ Measured, in one run so that ratios compare like with like on a shared machine:
   subprocess reading the detections file (as `loss-slam slam` does), so its peak RSS is its own; keyframes/s
   of the keyframe loop (wall clock and per CPU-second of the process), median per-keyframe time, mean of
   the last 10 % of keyframes over the first 10 %; medians over REPEATS runs;
-- a cProfile of one EM run (top functions by own time);
+- the same in an ambiguous setting (no latent gate, loose measurement noise) where most detections get
+  several hypotheses, so that the mixture factors are exercised (ML, MM, EM; one run each);
+- a cProfile of one ambiguous EM run (top functions by own time);
 - the noise sweep (experiment.noise_sweep): multipliers 1..5 x seeds, APE RMSE unaligned and SE(3), DA
   precision / recall, and the goals (EM APE <= 0.3 x odometry at every multiplier, open-set better than
-  geometric-only, DA precision >= 0.98).
+  geometric-only, DA precision >= 0.98); and a smaller sweep (multipliers 1, 3, 5, one seed) with the
+  ambiguous measurement model, where the latent gate has work to do.
 Goals for speed: ML >= 200 keyframes/s, EM >= 50 keyframes/s on 2 cores, last/first 10 % <= 2x, RSS <= 400 MB.
 """
 
@@ -44,7 +47,19 @@ from loss_slam_cli.trajectory import read_tum, write_tum
 
 WIDTH, HEIGHT = 320, 240
 SPEED_MULTIPLIER = 3.0
-VARIANTS = [("ml", False), ("mm", False), ("em", False), ("em", True)]
+# name -> (backend, geometric_only, [slam] overrides). "ambiguous-*": no latent gate and a deliberately loose
+# measurement model (30 px, 0.3 m), so that many detections have several hypotheses: the mixture factors'
+# cost and their benefit show only there (with the default gates every oracle detection has one hypothesis).
+AMBIGUOUS = {"pixel_sigma": 30.0, "range_sigma": 0.3}
+VARIANTS = {
+    "ml": ("ml", False, {}),
+    "mm": ("mm", False, {}),
+    "em": ("em", False, {}),
+    "em-geometric": ("em", True, {}),
+    "ambiguous-ml": ("ml", True, AMBIGUOUS),
+    "ambiguous-mm": ("mm", True, AMBIGUOUS),
+    "ambiguous-em": ("em", True, AMBIGUOUS),
+}
 RESULTS = Path(__file__).resolve().parent / "results" / "slam.json"
 
 
@@ -83,18 +98,20 @@ def make_inputs(folder: Path, frames: int, objects: int, seed: int) -> tuple[Pat
     return det_path, gt_path
 
 
-def single_run(det_path: Path, gt_path: Path, backend: str, geometric: bool, multiplier: float, seed: int) -> dict:
+def single_run(det_path: Path, gt_path: Path, variant: str, multiplier: float, seed: int) -> dict:
     """One back-end run in this process (called in a fresh subprocess by `speed`)."""
     import dataclasses
 
     from loss_slam_cli.slam.accuracy import ape_rmse
+    from loss_slam_cli.slam.da_quality import association_quality
     from loss_slam_cli.slam.keyframe_loop import run_keyframe_loop
     from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry
     from loss_slam_cli.slam.run import focal_length, peak_rss_mb, slam_params, timing_summary
 
     dets = read_detections(det_path)
     gt = read_tum(gt_path)
-    cfg = dataclasses.replace(SlamConfig(), backend=backend, geometric_only=geometric)
+    backend, geometric, overrides = VARIANTS[variant]
+    cfg = dataclasses.replace(SlamConfig(), backend=backend, geometric_only=geometric, **overrides)
     stamps = np.array([f.timestamp for f in dets.frames])
     odo = keyframe_odometry(OdometrySpec("noisy-gt", multiplier=multiplier, seed=seed), stamps, dataset_odometry=None,
                             groundtruth=gt, sigma_rotation=0, sigma_translation=0, noisy_gt_base_std=0.001, max_gap=1.0)
@@ -103,6 +120,7 @@ def single_run(det_path: Path, gt_path: Path, backend: str, geometric: bool, mul
     result = run_keyframe_loop(dets.frames, odo, params, dets.latent_dim)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     timing = timing_summary(result, wall)
+    quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations) or {}
     return {
         "keyframes": len(result.keyframe_frames),
         "loop_wall_s": wall,
@@ -116,17 +134,19 @@ def single_run(det_path: Path, gt_path: Path, backend: str, geometric: bool, mul
         "landmarks": len(result.landmarks),
         "mixtures": result.association_counts()["mixture"],
         "ape_unaligned_m": ape_rmse(gt, result.trajectory, False),
+        "odometry_ape_unaligned_m": ape_rmse(gt, result.odometry, False),
+        "da_precision": quality.get("precision"),
+        "da_recall": quality.get("recall"),
     }
 
 
 def speed(det_path: Path, gt_path: Path, repeats: int) -> dict:
     out = {}
-    for backend, geometric in VARIANTS:
-        name = backend + ("-geometric" if geometric else "")
+    for name in VARIANTS:
         runs = []
-        for r in range(repeats):
-            cmd = [sys.executable, __file__, "--single", backend, "--detections", str(det_path), "--gt", str(gt_path),
-                   "--multiplier", str(SPEED_MULTIPLIER), "--seed", "0"] + (["--geometric"] if geometric else [])
+        for r in range(1 if name.startswith("ambiguous") else repeats):
+            cmd = [sys.executable, __file__, "--single", name, "--detections", str(det_path), "--gt", str(gt_path),
+                   "--multiplier", str(SPEED_MULTIPLIER), "--seed", "0"]
             proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
             runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
             print(f"  {name} run {r + 1}/{repeats}: {runs[-1]['keyframes_per_second']:.0f} kf/s", flush=True)
@@ -147,15 +167,19 @@ def speed(det_path: Path, gt_path: Path, repeats: int) -> dict:
             "last_10pct_cpu_ms_median": med("per_keyframe_cpu_ms", "last_10pct_mean"),
             "last_over_first_cpu_median": med("per_keyframe_cpu_ms", "last_over_first"),
             "peak_rss_mb_max": max(x["peak_rss_mb"] for x in runs),
+            "mixtures": runs[0]["mixtures"],
+            "ape_unaligned_m": runs[0]["ape_unaligned_m"],
+            "da_precision": runs[0]["da_precision"],
+            "da_recall": runs[0]["da_recall"],
             "runs": runs,
         }
     return out
 
 
-def profile_em(det_path: Path, gt_path: Path) -> list[dict]:
+def profile_ambiguous_em(det_path: Path, gt_path: Path) -> list[dict]:
     prof = cProfile.Profile()
     prof.enable()
-    single_run(det_path, gt_path, "em", False, SPEED_MULTIPLIER, 0)
+    single_run(det_path, gt_path, "ambiguous-em", SPEED_MULTIPLIER, 0)
     prof.disable()
     stats = pstats.Stats(prof)
     rows = []
@@ -164,35 +188,41 @@ def profile_em(det_path: Path, gt_path: Path) -> list[dict]:
     return rows
 
 
-def sweep(det_path: Path, gt_path: Path, multipliers: list[float], seeds: int) -> dict:
+def sweep(det_path: Path, gt_path: Path, multipliers: list[float], seeds: int, overrides: dict | None = None,
+          variants: tuple[str, ...] = ("odometry", "geometric", "ml", "mm", "em")) -> dict:
+    import dataclasses
+
     from loss_slam_cli.slam.experiment import noise_sweep, summarise
     from loss_slam_cli.slam.run import focal_length
 
     dets = read_detections(det_path)
     gt = read_tum(gt_path)
-    cfg = SlamConfig()
+    cfg = dataclasses.replace(SlamConfig(), **(overrides or {}))
     done = [0]
 
     def tick(label: str) -> None:
         done[0] += 1
         print(f"  sweep {done[0]}: {label}", flush=True)
 
-    cells = noise_sweep(dets, gt, cfg, focal_length(cfg, dets, None), multipliers, list(range(seeds)), progress=tick)
+    cells = noise_sweep(dets, gt, cfg, focal_length(cfg, dets, None), multipliers, list(range(seeds)), variants, progress=tick)
     summary = summarise(cells)
+    open_set = [v for v in ("ml", "mm", "em") if v in summary]
     em, odo, geo = summary["em"], summary["odometry"], summary["geometric"]
-    open_set_better = all(
-        summary[v][m]["ape_unaligned_mean_m"] < geo[m]["ape_unaligned_mean_m"] for v in ("ml", "mm", "em") for m in em
-    )
     goals = {
         "em_ape_ratio_max": max(s["ratio_to_odometry"] for s in em.values()),
         "em_ape_le_0.3x_odometry_every_multiplier": all(s["ratio_to_odometry"] <= 0.3 for s in em.values()),
-        "open_set_better_than_geometric_every_multiplier": open_set_better,
-        "da_precision_min_open_set": min(summary[v][m]["da_precision"] for v in ("ml", "mm", "em") for m in em),
+        "open_set_better_than_geometric_every_multiplier": all(
+            summary[v][m]["ape_unaligned_mean_m"] < geo[m]["ape_unaligned_mean_m"] for v in open_set for m in em
+        ),
+        "open_set_equal_to_geometric_every_multiplier": all(
+            abs(summary[v][m]["ape_unaligned_mean_m"] - geo[m]["ape_unaligned_mean_m"]) < 1e-4 for v in open_set for m in em
+        ),
+        "da_precision_min_open_set": min(summary[v][m]["da_precision"] for v in open_set for m in em),
         "da_precision_min_geometric": min(s["da_precision"] for s in geo.values()),
-        "da_precision_ge_0.98": all(summary[v][m]["da_precision"] >= 0.98 for v in ("ml", "mm", "em") for m in em),
+        "da_precision_ge_0.98": all(summary[v][m]["da_precision"] >= 0.98 for v in open_set for m in em),
         "odometry_ape_m": {m: s["ape_unaligned_mean_m"] for m, s in odo.items()},
     }
-    return {"multipliers": multipliers, "seeds": seeds, "summary": summary, "goals": goals}
+    return {"multipliers": multipliers, "seeds": seeds, "slam_overrides": overrides or {}, "summary": summary, "goals": goals}
 
 
 def main() -> None:
@@ -205,14 +235,13 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--single")
-    ap.add_argument("--geometric", action="store_true")
     ap.add_argument("--detections", type=Path)
     ap.add_argument("--gt", type=Path)
     ap.add_argument("--multiplier", type=float, default=SPEED_MULTIPLIER)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     if args.single:
-        print(json.dumps(single_run(args.detections, args.gt, args.single, args.geometric, args.multiplier, args.seed)))
+        print(json.dumps(single_run(args.detections, args.gt, args.single, args.multiplier, args.seed)))
         return
     if args.quick:
         args.frames, args.repeats, args.seeds = 600, 1, 1
@@ -225,15 +254,19 @@ def main() -> None:
               f"({time.perf_counter() - t0:.1f} s)", flush=True)
         print("speed:", flush=True)
         speeds = speed(det_path, gt_path, args.repeats)
-        print("profile (EM):", flush=True)
-        profile = profile_em(det_path, gt_path)
+        print("profile (ambiguous EM):", flush=True)
+        profile = profile_ambiguous_em(det_path, gt_path)
         print("noise sweep:", flush=True)
         noise = sweep(det_path, gt_path, [1.0, 2.0, 3.0, 4.0, 5.0], args.seeds)
+        print("noise sweep, ambiguous (loose measurement model):", flush=True)
+        noise_ambiguous = sweep(det_path, gt_path, [1.0, 3.0, 5.0], 1, AMBIGUOUS, ("odometry", "geometric", "em"))
     goals = {
         "ml_keyframes_per_second_ge_200": speeds["ml"]["keyframes_per_second_median"] >= 200,
         "em_keyframes_per_second_ge_50": speeds["em"]["keyframes_per_second_median"] >= 50,
         "ml_keyframes_per_cpu_second_ge_200": speeds["ml"]["keyframes_per_cpu_second_median"] >= 200,
         "em_keyframes_per_cpu_second_ge_50": speeds["em"]["keyframes_per_cpu_second_median"] >= 50,
+        "ambiguous_em_keyframes_per_second_ge_50": speeds["ambiguous-em"]["keyframes_per_second_median"] >= 50,
+        "ambiguous_em_keyframes_per_cpu_second_ge_50": speeds["ambiguous-em"]["keyframes_per_cpu_second_median"] >= 50,
         "last_over_first_cpu_le_2x": {k: v["last_over_first_cpu_median"] <= 2.0 for k, v in speeds.items()},
         "last_over_first_wall_le_2x": {k: v["last_over_first_wall_median"] <= 2.0 for k, v in speeds.items()},
         "peak_rss_le_400mb": {k: v["peak_rss_mb_max"] <= 400 for k, v in speeds.items()},
@@ -246,16 +279,18 @@ def main() -> None:
         "world": {"keyframes": args.frames, "objects": args.objects, "seed": args.world_seed, "detections": n_dets,
                   "image": [WIDTH, HEIGHT], "rate_hz": 5.0},
         "speed": {"odometry": f"noisy-gt:{SPEED_MULTIPLIER:g}:0", "repeats": args.repeats, "backends": speeds, "goals": goals},
-        "profile_em_top_own_time": profile,
+        "profile_ambiguous_em_top_own_time": profile,
         "noise_sweep": noise,
+        "noise_sweep_ambiguous": noise_ambiguous,
     }
     write_text_atomic(args.out, json.dumps(doc, indent=2) + "\n")
     print(f"wrote {args.out}")
     for k, v in speeds.items():
-        print(f"{k:>13}: {v['keyframes_per_second_median']:.0f} kf/s ({v['keyframes_per_cpu_second_median']:.0f} per CPU-s), "
+        print(f"{k:>13}: {v['mixtures']} mixtures, APE {v['ape_unaligned_m']:.3f} m, {v['keyframes_per_second_median']:.0f} kf/s ({v['keyframes_per_cpu_second_median']:.0f} per CPU-s), "
               f"last/first 10 % {v['last_over_first_cpu_median']:.2f}x CPU ({v['last_over_first_wall_median']:.2f}x wall), "
               f"peak RSS {v['peak_rss_mb_max']:.0f} MB")
     print(json.dumps(noise["goals"], indent=1))
+    print(json.dumps(noise_ambiguous["goals"], indent=1))
 
 
 if __name__ == "__main__":

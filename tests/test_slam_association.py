@@ -82,3 +82,33 @@ def test_odometry_at_keyframes_interpolates_short_gaps_and_skips_long_ones():
     assert valid.tolist() == [True, True, True, True, False, True, True, False]
     assert poses[2][0, 3] == pytest.approx(0.7)  # interpolated inside the short gap
     assert poses[6][0, 3] == pytest.approx(3.2)  # 10 ms past the end: the end sample
+
+
+def test_propagated_joint_marginal_equals_isam2_after_the_odometry_step():
+    import gtsam
+    from gtsam.symbol_shorthand import L, X
+
+    from loss_slam_cli.slam.association import predicted_joint_covariance
+    from loss_slam_cli.slam.graph import IncrementalGraph
+
+    graph = IncrementalGraph(0.01, 1)
+    x0 = gtsam.Pose3(gtsam.Rot3.Ypr(0.2, 0.05, -0.1), gtsam.Point3(0.5, -0.2, 0.3))
+    graph.add_factor(gtsam.PriorFactorPose3(X(0), x0, gtsam.noiseModel.Diagonal.Sigmas(np.array([0.01, 0.02, 0.03, 0.1, 0.05, 0.02]))))
+    graph.add_value(X(0), x0)
+    for j, p in enumerate([np.array([3.0, 1.0, 0.5]), np.array([2.0, -1.5, 0.2])]):
+        b = x0.transformTo(p)
+        graph.add_factor(gtsam.BearingRangeFactor3D(X(0), L(j), gtsam.Unit3(b), float(np.linalg.norm(b)),
+                                                    gtsam.noiseModel.Diagonal.Sigmas(np.array([0.01, 0.01, 0.1]))))
+        graph.add_value(L(j), p)
+    graph.update()
+    step = gtsam.Pose3(gtsam.Rot3.Ypr(0.3, -0.02, 0.04), gtsam.Point3(0.4, 0.1, -0.05))
+    Q = np.diag(np.array([0.02, 0.01, 0.03, 0.05, 0.04, 0.02]) ** 2)
+    S_xx, S_xl, S_ll = predicted_joint_covariance(graph, 0, step, Q, [0, 1])
+    graph.add_factor(gtsam.BetweenFactorPose3(X(0), X(1), step, gtsam.noiseModel.Gaussian.Covariance(Q)))
+    graph.add_value(X(1), graph.pose(0).compose(step))
+    graph.update()
+    joint = graph.joint_marginal([X(1), L(0), L(1)])
+    assert np.allclose(S_xx, joint.at(X(1), X(1)), rtol=1e-6, atol=1e-12)
+    for j in (0, 1):
+        assert np.allclose(S_xl[j], joint.at(X(1), L(j)), rtol=1e-6, atol=1e-12)
+        assert np.allclose(S_ll[j], joint.at(L(j), L(j)), rtol=1e-6, atol=1e-12)

@@ -21,12 +21,12 @@ experiment_app = typer.Typer(
 def noise_sweep(
     ctx: typer.Context,
     dataset_path: Path = typer.Argument(..., metavar="DATASET", help="A dataset with ground truth (e.g. from `loss-slam sim`)."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for noise_sweep.md / noise_sweep.json (and the front end's files). [default: runs/<dataset name>-noise-sweep]"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for noise_sweep.md / noise_sweep.json (and the front end's files). \\[default: runs/<dataset name>-noise-sweep]"),
     multipliers: str = typer.Option("1..5", "--multipliers", help="Noise multipliers M (std 0.001 x M): A..B or a list."),
     seeds: int = typer.Option(3, "--seeds", help="Seeds per multiplier (0..N-1)."),
     variants: str = typer.Option("odometry,geometric,ml,mm,em", "--variants", help="Comma-separated subset of odometry, geometric, ml, mm, em."),
     geometric_backend: str = typer.Option("em", "--geometric-backend", help="Back end of the geometric-only ablation."),
-    detections: Optional[str] = typer.Option(None, "--detections", help="oracle | a detections file. [default: RUN/detections.jsonl via extract + segment]"),
+    detections: Optional[str] = typer.Option(None, "--detections", help="oracle | a detections file. \\[default: RUN/detections.jsonl via extract + segment]"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
     dataset: DatasetConfig = None,  # type: ignore[assignment]
 ) -> None:
