@@ -26,7 +26,7 @@ from loss_slam_cli.datasets.ros_messages import (
     nanoseconds_to_seconds,
     tf_transforms,
 )
-from loss_slam_cli.datasets.sequence import Sequence, Stream
+from loss_slam_cli.datasets.sequence import IndexedSequence, Stream
 from loss_slam_cli.datasets.sync import associate_one_to_one, poses_at
 from loss_slam_cli.datasets.topic_selection import TopicChoice, choose_topics
 from loss_slam_cli.errors import InputError, UsageError
@@ -41,7 +41,7 @@ def _frames_option(text: str, option: str) -> tuple[str, str]:
     return parts[0], parts[1]
 
 
-class RosSequence(Sequence):
+class RosSequence(IndexedSequence):
     """Frames from the RGB and depth topics of a recording of ROS messages."""
 
     def __init__(self, source: MessageSource, cfg: DatasetConfig | None = None):
@@ -178,28 +178,7 @@ class RosSequence(Sequence):
                 f"depth topic {depth_topic} is {depth.shape[1]}x{depth.shape[0]} but RGB topic {rgb_topic} is "
                 f"{rgb.shape[1]}x{rgb.shape[0]}: the depth must be registered to the RGB camera",
             )
-        odometry = self._frame_odometry[index] if self._frame_odometry is not None else None
-        return Frame(float(self._stamps[index]), rgb, depth, self._K.copy(), odometry)
-
-    @property
-    def timestamps(self) -> np.ndarray:
-        return self._stamps.copy()
-
-    @property
-    def K(self) -> np.ndarray:
-        return self._K.copy()
-
-    @property
-    def image_size(self) -> tuple[int, int]:
-        return self._size
-
-    @property
-    def groundtruth(self) -> Trajectory | None:
-        return self._groundtruth
-
-    @property
-    def odometry(self) -> Trajectory | None:
-        return self._odometry
+        return self._frame(index, rgb, depth)
 
     def streams(self) -> list[Stream]:
         roles: dict[str, list[str]] = {}

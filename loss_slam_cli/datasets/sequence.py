@@ -145,3 +145,41 @@ class Sequence(abc.ABC):
                 {"name": s.name, "type": s.type, "count": s.count, "role": s.role} for s in self.streams()
             ],
         }
+
+
+class IndexedSequence(Sequence):
+    """A reader that holds its whole index in memory once opened: frame stamps, K, image size,
+    ground truth and odometry (whole trajectories and at each frame). Subclasses set these in __init__."""
+
+    _stamps: np.ndarray
+    _K: np.ndarray
+    _size: tuple[int, int]
+    _groundtruth: Trajectory | None = None
+    _odometry: Trajectory | None = None
+    _frame_odometry: np.ndarray | None = None  # (N,4,4) odometry at each frame's stamp
+
+    def _frame(self, index: int, rgb: np.ndarray, depth: np.ndarray) -> Frame:
+        from loss_slam_cli.frame import Frame
+
+        odometry = self._frame_odometry[index] if self._frame_odometry is not None else None
+        return Frame(float(self._stamps[index]), rgb, depth, self._K.copy(), odometry)
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return self._stamps.copy()
+
+    @property
+    def K(self) -> np.ndarray:
+        return self._K.copy()
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        return self._size
+
+    @property
+    def groundtruth(self) -> Trajectory | None:
+        return self._groundtruth
+
+    @property
+    def odometry(self) -> Trajectory | None:
+        return self._odometry

@@ -25,11 +25,11 @@ from loss_slam_cli.datasets.intrinsics import (
     published_tum_camera,
     read_calibration_file,
 )
-from loss_slam_cli.datasets.sequence import Sequence, Stream
+from loss_slam_cli.datasets.sequence import IndexedSequence, Stream
 from loss_slam_cli.datasets.sync import associate_one_to_one, poses_at
 from loss_slam_cli.errors import InputError
 from loss_slam_cli.frame import Frame
-from loss_slam_cli.trajectory import Trajectory, read_tum
+from loss_slam_cli.trajectory import read_tum
 
 RGB_LIST, DEPTH_LIST = "rgb.txt", "depth.txt"
 GROUNDTRUTH_FILE, ODOMETRY_FILE = "groundtruth.txt", "odometry.txt"
@@ -118,7 +118,7 @@ def _intrinsics(folder: Path, cfg: DatasetConfig) -> tuple[np.ndarray, str]:
     )
 
 
-class TumSequence(Sequence):
+class TumSequence(IndexedSequence):
     """A TUM RGB-D benchmark folder (or anything in its layout)."""
 
     format = "tum"
@@ -164,28 +164,7 @@ class TumSequence(Sequence):
                 f"depth is {depth.shape[1]}x{depth.shape[0]} but its RGB image {self._rgb[index].name} "
                 f"is {rgb.shape[1]}x{rgb.shape[0]}",
             )
-        odometry = self._frame_odometry[index] if self._frame_odometry is not None else None
-        return Frame(float(self._stamps[index]), rgb, depth, self._K.copy(), odometry)
-
-    @property
-    def timestamps(self) -> np.ndarray:
-        return self._stamps.copy()
-
-    @property
-    def K(self) -> np.ndarray:
-        return self._K.copy()
-
-    @property
-    def image_size(self) -> tuple[int, int]:
-        return self._size
-
-    @property
-    def groundtruth(self) -> Trajectory | None:
-        return self._groundtruth
-
-    @property
-    def odometry(self) -> Trajectory | None:
-        return self._odometry
+        return self._frame(index, rgb, depth)
 
     def streams(self) -> list[Stream]:
         out = [
