@@ -127,7 +127,7 @@ def test_one_training_step_lowers_the_loss_on_a_fixed_batch():
     def loss_now() -> float:
         center = tr.loss.center.clone()
         with torch.no_grad():
-            loss, _ = tr.forward(views, cfg.teacher_temp)
+            loss, _, _ = tr.forward(views, cfg.teacher_temp)
         tr.loss.center.copy_(center)
         return float(loss)
 
@@ -171,3 +171,22 @@ def test_resume_refuses_a_checkpoint_made_with_other_settings(tmp_path):
         DINOTrainer(other, images).run(checkpoint=tmp_path / "c.ckpt")
     with pytest.raises(UsageError, match="other data"):
         DINOTrainer(cfg, tiny_images(seed=9)).run(checkpoint=tmp_path / "c.ckpt")
+
+
+def test_koleo_is_the_mean_negative_log_nearest_neighbour_distance():
+    from loss_slam_cli.encoder.train.loss import koleo_loss
+
+    x = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    d01 = math.sqrt(2.0)
+    # nearest neighbours: 0 -> 1, 1 -> 0 (or 2, the same distance), 2 -> 1
+    assert float(koleo_loss(x)) == pytest.approx(-math.log(d01), abs=1e-6)
+    bunched = torch.tensor([[1.0, 0.0], [1.0, 0.01], [1.0, -0.01]])
+    assert float(koleo_loss(bunched)) > float(koleo_loss(x)) + 3.0
+
+
+def test_koleo_weight_adds_the_term_to_the_training_loss():
+    cfg = dataclasses.replace(TINY, koleo_weight=0.5)
+    tr = DINOTrainer(cfg, tiny_images())
+    rec = tr.train_step()
+    assert rec.koleo != 0.0 and math.isfinite(rec.koleo)
+    assert DINOTrainer(TINY, tiny_images()).train_step().koleo == 0.0

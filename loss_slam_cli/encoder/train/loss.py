@@ -15,12 +15,18 @@ from torch import nn
 @dataclass
 class LossStats:
     """Collapse diagnostics of one step: `teacher_entropy` -> ln K means uniform collapse;
-    `batch_entropy` (entropy of the mean teacher distribution) -> 0 means one-dimension collapse."""
+    `batch_entropy` (entropy of the mean teacher distribution) -> 0 means one-dimension collapse;
+    their difference -> 0 means the teacher gives every image the same distribution (either collapse)."""
 
     loss: float
     teacher_entropy: float
     batch_entropy: float
     ln_k: float
+
+    @property
+    def information(self) -> float:
+        """I(image; prototype) of the teacher = H(mean p) - mean H(p): ~0 when it says the same for every image."""
+        return self.batch_entropy - self.teacher_entropy
 
 
 class DINOLoss(nn.Module):
@@ -62,3 +68,15 @@ class DINOLoss(nn.Module):
         """c <- m c + (1 - m) mean_batch(g_t(x))."""
         batch_center = teacher_out.mean(dim=0, keepdim=True)
         self.center.mul_(self.center_momentum).add_(batch_center, alpha=1.0 - self.center_momentum)
+
+
+def koleo_loss(x: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """Kozachenko-Leonenko entropy regulariser (Sablayrolles et al. 2019; DINOv2 uses it against collapse):
+    -mean_i log(min_{j != i} |x_i - x_j|) over L2-normalised rows; large when rows bunch together."""
+    x = F.normalize(x, dim=-1, eps=eps)
+    with torch.no_grad():
+        sim = x @ x.t()
+        sim.fill_diagonal_(-2.0)
+        nearest = sim.argmax(dim=1)
+    distance = (x - x[nearest]).norm(dim=-1)
+    return -torch.log(distance + eps).mean()

@@ -46,6 +46,8 @@ def summarize(history: list[StepRecord], last: int = 20) -> dict[str, float]:
         "loss": sum(r.loss for r in tail) / n,
         "teacher_entropy": sum(r.teacher_entropy for r in tail) / n,
         "batch_entropy": sum(r.batch_entropy for r in tail) / n,
+        "information": sum(r.batch_entropy - r.teacher_entropy for r in tail) / n,
+        "koleo": sum(r.koleo for r in tail) / n,
         "ln_k": tail[-1].ln_k if tail else 0.0,
         "over_last_steps": len(tail),
     }
@@ -54,7 +56,7 @@ def summarize(history: list[StepRecord], last: int = 20) -> dict[str, float]:
 def curve(history: list[StepRecord]) -> list[dict[str, float]]:
     every = max(1, len(history) // CURVE_POINTS)
     return [{"step": r.step, "loss": round(r.loss, 4), "teacher_entropy": round(r.teacher_entropy, 4),
-             "batch_entropy": round(r.batch_entropy, 4)} for r in history[::every]]
+             "batch_entropy": round(r.batch_entropy, 4), "koleo": round(r.koleo, 4)} for r in history[::every]]
 
 
 def machine() -> dict[str, Any]:
@@ -129,8 +131,8 @@ def _run_with_progress(trainer: DINOTrainer, ckpt_path: Path, progress: bool) ->
 
         def on_step(r: StepRecord) -> None:
             bar.update(task, completed=r.step + 1,
-                       stats=f"loss {r.loss:.3f}  H(teacher) {r.teacher_entropy:.2f}  H(mean) {r.batch_entropy:.2f}"
-                             f"  ln K {r.ln_k:.2f}  lr {r.lr:.1e}")
+                       stats=f"loss {r.loss:.3f}  ln K {r.ln_k:.2f}  H(teacher) {r.teacher_entropy:.2f}"
+                             f"  I {r.batch_entropy - r.teacher_entropy:.2f}  lr {r.lr:.1e}")
 
         return trainer.run(ckpt_path, on_step=on_step)
 
@@ -147,5 +149,6 @@ def _report(out: Path, manifest: dict[str, Any]) -> None:
     t.add_row(f"loss (mean of last {fin['over_last_steps']})", f"{fin['loss']:.4f}")
     t.add_row("teacher entropy (ln K = uniform collapse)", f"{fin['teacher_entropy']:.3f} / {fin['ln_k']:.3f}")
     t.add_row("entropy of the mean teacher output (0 = one-dim collapse)", f"{fin['batch_entropy']:.3f}")
+    t.add_row("I(image; prototype) = the two's difference (0 = collapsed)", f"{fin['information']:.3f}")
     t.add_row("weights", f"{manifest['weights_bytes'] / 1e6:.2f} MB, sha256 {manifest['weights_sha256'][:12]}")
     Console(stderr=True).print(t)

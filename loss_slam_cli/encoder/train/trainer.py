@@ -25,7 +25,7 @@ from torch import nn
 from loss_slam_cli.atomic import write_bytes_atomic
 from loss_slam_cli.config import TrainConfig
 from loss_slam_cli.encoder.train.head import DINOHead
-from loss_slam_cli.encoder.train.loss import DINOLoss, LossStats
+from loss_slam_cli.encoder.train.loss import DINOLoss, LossStats, koleo_loss
 from loss_slam_cli.encoder.train.multicrop import MultiCrop
 from loss_slam_cli.encoder.train.schedules import CosineSchedule, LinearWarmup
 from loss_slam_cli.encoder.vit import VisionTransformer
@@ -43,6 +43,7 @@ class StepRecord:
     teacher_entropy: float
     batch_entropy: float
     ln_k: float
+    koleo: float
     lr: float
     weight_decay: float
     momentum: float
@@ -159,7 +160,8 @@ class DINOTrainer:
         rngs = [np.random.default_rng([self.cfg.seed, step, i]) for i in range(self.cfg.batch_size)]
         return self.crops.batch([self.images[int(k)] for k in picks], rngs)
 
-    def forward(self, views: list[torch.Tensor], teacher_temp: float) -> tuple[torch.Tensor, LossStats]:
+    def forward(self, views: list[torch.Tensor], teacher_temp: float) -> tuple[torch.Tensor, LossStats, float]:
+        """DINO loss (+ KoLeo when asked), its diagnostics, and the KoLeo term (0.0 when off)."""
         globals_ = torch.cat(views[:2])
         with torch.no_grad():
             teacher_out = self.teacher_head(self.teacher(globals_)).chunk(2)
@@ -167,7 +169,13 @@ class DINOTrainer:
         if len(views) > 2:
             cls.append(self.student(torch.cat(views[2:])))
         student_out = self.student_head(torch.cat(cls)).chunk(len(views))
-        return self.loss(list(student_out), list(teacher_out), teacher_temp)
+        loss, stats = self.loss(list(student_out), list(teacher_out), teacher_temp)
+        koleo = 0.0
+        if self.cfg.koleo_weight > 0:
+            term = sum(koleo_loss(c) for c in cls[0].chunk(2)) / 2
+            koleo = float(term.detach())
+            loss = loss + self.cfg.koleo_weight * term
+        return loss, stats, koleo
 
     def train_step(self, views: list[torch.Tensor] | None = None) -> StepRecord:
         cfg, s = self.cfg, self.step
@@ -179,7 +187,7 @@ class DINOTrainer:
         groups[0]["weight_decay"] = wd
         self.student.train()
         self.student_head.train()
-        loss, stats = self.forward(self.batch(s) if views is None else views, temp)
+        loss, stats, koleo = self.forward(self.batch(s) if views is None else views, temp)
         if not math.isfinite(stats.loss):
             raise UsageError(f"training diverged at step {s} (loss {stats.loss}); lower --lr")
         self.optimizer.zero_grad(set_to_none=True)
@@ -194,7 +202,7 @@ class DINOTrainer:
         ema_update(self.teacher, self.student, m)
         ema_update(self.teacher_head, self.student_head, m)
         self.step += 1
-        rec = StepRecord(s, stats.loss, stats.teacher_entropy, stats.batch_entropy, stats.ln_k,
+        rec = StepRecord(s, stats.loss, stats.teacher_entropy, stats.batch_entropy, stats.ln_k, koleo,
                          lr, wd, m, temp, time.perf_counter() - t0)
         self.history.append(rec)
         return rec
