@@ -13,7 +13,9 @@ Measured in one run, interleaved so that a shared machine's load hits all of the
   (segment/open_set.py: k-means + elbow, saliency vote, GrabCut) gives the same clusters and instances;
 - the same accuracy check on a "peaky" random ViT (linear weights x4: attention far from uniform, activations
   larger), a harder case for bfloat16 than the near-uniform attention of a fresh init;
-- peak resident memory of a fresh process extracting one image with each preset.
+- peak resident memory of a fresh process extracting one image with each preset;
+- a bare forward at 240 x 320, stride 8 (float32 and bfloat16), the setting of the issue's reference numbers,
+  interleaved with the fast preset.
 """
 
 from __future__ import annotations
@@ -209,7 +211,21 @@ def main() -> None:
         for _ in range(args.repeats):
             bare_samples.append(timed(bare_forward))
             paper_samples.append(timed(lambda: paper.features(rgb)))
-        fast_samples = [timed(lambda: fast.features(rgb)) for _ in range(args.fast_repeats)]
+        # The issue's reference numbers for the fast setting were taken with a bare ViT-S/8 at 240 x 320,
+        # stride 8: measure the same here, so the fast preset can be scaled to another machine's load.
+        small = torch.from_numpy(normalize(resize_rgb(rgb, (240, 320)))[None]).to(device)
+        bare_bf16 = paper.model  # bfloat16 Linear weights (the encoder casts them once)
+
+        def bare_small(model, bf16: bool):
+            model.set_stride(8)
+            with torch.inference_mode(), torch.autocast(device.split(":")[0], dtype=torch.bfloat16, enabled=bf16):
+                model(small)
+
+        fast_samples, small_fp32, small_bf16 = [], [], []
+        for _ in range(args.fast_repeats):
+            fast_samples.append(timed(lambda: fast.features(rgb)))
+            small_fp32.append(timed(lambda: bare_small(bare, False)))
+            small_bf16.append(timed(lambda: bare_small(bare_bf16, True)))
         f_paper, f_fast = paper.features(rgb), fast.features(rgb)
 
         results["bare_fp32_forward"] = {"load_shape": list(shape), "stride": 4, "grid": list(f_paper.saliency.shape), **summary(bare_samples)}
@@ -231,6 +247,10 @@ def main() -> None:
             "img_per_s": round(1.0 / fast_summary["s_per_img_median"], 2),
             "goal_img_per_s": 5.0,
         }
+        results["bare_forward_240x320_stride8"] = {"float32": summary(small_fp32), "bfloat16": summary(small_bf16)}
+        results["fast_to_bare_bf16_240x320_ratio"] = round(
+            fast_summary["s_per_img_median"] / results["bare_forward_240x320_stride8"]["bfloat16"]["s_per_img_median"], 3
+        )
         results["bf16_accuracy_paper"] = accuracy(weights, rgb, device)
         results["bf16_accuracy_paper"]["goal_cosine"] = 0.995
         peaky = random_vits8(Path(tmp) / "vits8_peaky.pth", weight_scale=4.0)
