@@ -164,6 +164,7 @@ class TrainConfig:
     center_momentum: float = 0.9
     clip_grad: float = 3.0
     freeze_last_layer_steps: int = 100
+    koleo_weight: float = 0.0  # DINOv2's KoLeo regulariser on the student's global-view CLS outputs; 0 = DINO
     image_side: int = 160  # training images are resized so their smaller side is this
     max_frames_per_source: int = 400
     seed: int = 0
