@@ -60,12 +60,28 @@ def _register_commands() -> None:
 _register_commands()
 
 
+def _show_notices() -> None:
+    """Library notices (logging warnings of loss_slam_cli.*) become one `loss-slam: note:` line on stderr."""
+    import logging
+
+    class NoticeHandler(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            typer.echo(f"loss-slam: note: {record.getMessage()}", err=True)  # the current stderr, not a stale one
+
+    logger = logging.getLogger("loss_slam_cli")
+    if not logger.handlers:
+        logger.addHandler(NoticeHandler())
+        logger.setLevel(logging.WARNING)
+        logger.propagate = False
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: one-line errors and exit codes instead of tracebacks."""
     import click
 
     from loss_slam_cli.errors import LossSlamError
 
+    _show_notices()
     try:
         app(args=argv, standalone_mode=False)
     except LossSlamError as exc:

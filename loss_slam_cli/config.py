@@ -40,7 +40,7 @@ class ExtractConfig:
     """Fields at 0 / empty take the preset's value (`paper`: the paper's; `fast`: for CPU robots);
     `loss-slam extract` records the resolved values in the feature-store manifest."""
 
-    encoder: str = "dino_vits8"
+    encoder: str = "auto"  # dino_vits8 where its weights are at hand (or --download), else the offline default
     weights: str = ""  # a weights file; empty = the torch hub cache
     download: bool = False  # fetch official DINO weights when none are local
     preset: str = "paper"  # paper | fast

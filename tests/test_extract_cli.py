@@ -54,7 +54,9 @@ def test_extract_a_tum_folder(tmp_path, tiny_file, capsys):
 def test_option_and_weight_errors_are_one_line(tmp_path, tiny_file, capsys, monkeypatch):
     data = write_tum_folder(tmp_path / "tum", n=2)
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "empty_torch_home"))
-    code, _, err = cli(capsys, "extract", data, "--out", tmp_path / "run")
+    paper = tmp_path / "paper.toml"
+    paper.write_text('[extract]\nencoder = "dino_vits8"\n')  # named in a config file: no implied download
+    code, _, err = cli(capsys, "--config", paper, "extract", data, "--out", tmp_path / "run")
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "no weights for dino_vits8" in err and "--weights" in err
     code, _, err = cli(capsys, "extract", data, "--out", tmp_path / "run", "--weights", tmp_path / "nope.pth")
@@ -63,6 +65,19 @@ def test_option_and_weight_errors_are_one_line(tmp_path, tiny_file, capsys, monk
     assert code == 2 and "--saliency-heads '0,x'" in err and len(err.strip().splitlines()) == 1
     code, _, err = cli(capsys, *command(data, tmp_path / "run", tiny_file, "--preset", "fastest"))
     assert code == 2 and "unknown preset 'fastest'" in err
+
+
+def test_default_encoder_without_dino_weights_is_the_offline_one_with_a_notice(tmp_path, capsys, monkeypatch):
+    from loss_slam_cli.encoder.registry import OFFLINE_ENCODER
+
+    data = write_tum_folder(tmp_path / "tum", n=2)
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "empty_torch_home"))
+    code, _, err = cli(capsys, "extract", data, "--out", tmp_path / "run", "--every", "1", "--no-progress")
+    assert code == 0, err
+    notes = [line for line in err.splitlines() if line.startswith("loss-slam: note:")]
+    assert len(notes) == 1 and f"offline encoder '{OFFLINE_ENCODER}'" in notes[0]
+    manifest = json.loads((tmp_path / "run" / "features" / "manifest.json").read_text())
+    assert manifest["encoder"]["name"] == OFFLINE_ENCODER
 
 
 def test_resume_after_kill_gives_identical_files(tmp_path, tiny_file, capsys):
@@ -96,8 +111,9 @@ def test_naming_a_dino_encoder_downloads_its_weights(tmp_path, vits8_file, capsy
     monkeypatch.setattr(weights, "DINO_URL_ROOT", (tmp_path / "release").as_uri() + "/")
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch_home"))
     data = write_tum_folder(tmp_path / "tum", n=1)
-    code, _, err = cli(capsys, "extract", data, "--out", tmp_path / "run", "--no-progress")
-    assert code == 2 and "--download" in err  # the default encoder never downloads unasked
+    code, _, err = cli(capsys, "extract", data, "--out", tmp_path / "offline", "--no-progress")
+    assert code == 0 and "--download" in err  # the default encoder never downloads unasked: it notes the fallback
+    assert not (tmp_path / "torch_home" / "hub" / "checkpoints" / "dino_deitsmall8_pretrain.pth").exists()
     code, out, err = cli(capsys, "extract", data, "--out", tmp_path / "run", "--encoder", "dino_vits8",
                          "--load-size", "32", "--no-progress")  # fmt: skip
     assert code == 0, err

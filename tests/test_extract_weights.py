@@ -93,10 +93,21 @@ def test_hub_cache_is_used_when_no_file_is_given(torch_home, vits8_file):
 
 def test_no_weights_is_an_error_saying_how_to_get_them(torch_home):
     with pytest.raises(MissingWeightsError) as err:
-        build_encoder(ExtractConfig())
+        build_encoder(ExtractConfig(encoder="dino_vits8"))
     message = str(err.value)
     assert "--weights" in message and "dino_deitsmall8_pretrain.pth" in message and "--download" in message
     assert str(torch_home) in message
+
+
+def test_auto_is_the_paper_encoder_when_its_weights_are_cached(torch_home, vits8_file):
+    from loss_slam_cli.encoder.registry import OFFLINE_ENCODER, choose_encoder
+
+    assert choose_encoder(ExtractConfig())[0] == OFFLINE_ENCODER
+    cached = torch_home / "hub" / "checkpoints" / "dino_deitsmall8_pretrain.pth"
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(vits8_file, cached)
+    assert choose_encoder(ExtractConfig()) == ("dino_vits8", None)
+    assert choose_encoder(ExtractConfig(encoder="classic")) == ("classic", None)
 
 
 def test_download_fetches_the_official_file_name_into_the_hub_cache(tmp_path, torch_home, monkeypatch, vits8_file):

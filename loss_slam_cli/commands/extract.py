@@ -32,7 +32,7 @@ def register(app: typer.Typer) -> None:
         ctx: typer.Context,
         dataset_path: Path = typer.Argument(..., metavar="DATASET", help="TUM RGB-D folder, ROS1 .bag, ROS2 bag folder or .mcap file."),
         out: Path = typer.Option(..., "--out", "-o", help="Run folder; features go to RUN/features/."),
-        encoder: Optional[str] = typer.Option(None, "--encoder", help="dino_vits8 (default, the paper's), dino_vits16, dino_vitb8, dino_vitb16, vit (any ViT checkpoint in the DINO key layout).", rich_help_panel=ENCODER_PANEL),
+        encoder: Optional[str] = typer.Option(None, "--encoder", help="auto (default: dino_vits8, the paper's, where its weights are at hand, else the offline encoder), dino_vits8, dino_vits16, dino_vitb8, dino_vitb16, tiny_dino, classic, vit (any ViT checkpoint in the DINO key layout).", rich_help_panel=ENCODER_PANEL),
         weights: Optional[Path] = typer.Option(None, "--weights", help="Weights file (default: $TORCH_HOME/hub/checkpoints/<official name>).", rich_help_panel=ENCODER_PANEL),
         download: Optional[bool] = typer.Option(None, "--download", help="Fetch the official DINO weights if none are local (also implied by naming a dino_* --encoder).", rich_help_panel=ENCODER_PANEL),
         preset: Optional[str] = typer.Option(None, "--preset", help="paper (default: load size 350, stride 4, saliency at half size) | fast (one stride-8 pass at 224).", rich_help_panel=ENCODER_PANEL),

@@ -167,7 +167,7 @@ def build_manifest(
     runtime = {name: parameters.pop(name) for name in RUNTIME_FIELDS}
     runtime["weights"] = getattr(encoder, "weights_origin", {"path": cfg.weights})
     runtime.update(torch=torch.__version__, threads=torch.get_num_threads())
-    description = encoder.describe()
+    description = {"name": encoder.name, **encoder.describe()}  # every encoder's manifest names it
     return {
         "format": MANIFEST_FORMAT,
         "version": MANIFEST_VERSION,

@@ -7,7 +7,9 @@ so importing this module stays cheap.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
+import logging
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
@@ -16,7 +18,12 @@ from loss_slam_cli.encoder.base import Encoder
 from loss_slam_cli.encoder.presets import Presets, apply_preset
 from loss_slam_cli.errors import UsageError
 
-DEFAULT_ENCODER = "dino_vits8"
+DEFAULT_ENCODER = "dino_vits8"  # the paper's
+AUTO_ENCODER = "auto"  # the config default: the paper's encoder where its weights are at hand, else OFFLINE_ENCODER
+# The offline default, chosen by measurement (bench/encoder.py, docs/encoders.md).
+OFFLINE_ENCODER = "classic"
+
+_log = logging.getLogger(__name__)
 
 # Modules whose import registers encoders. Add yours here.
 ENCODER_MODULES = ["loss_slam_cli.encoder.dino", "loss_slam_cli.encoder.classic", "loss_slam_cli.encoder.shipped"]
@@ -66,14 +73,34 @@ def encoder_spec(name: str) -> EncoderSpec:
         raise UsageError(f"unknown encoder '{name}' (known: {', '.join(sorted(_ENCODERS))})") from None
 
 
+def choose_encoder(cfg: ExtractConfig) -> tuple[str, str | None]:
+    """The encoder `cfg.encoder` stands for, and a notice when `auto` could not be the paper's."""
+    if cfg.encoder != AUTO_ENCODER:
+        return cfg.encoder, None
+    from loss_slam_cli.encoder.weights import OFFICIAL_MODELS, cached_official
+
+    if cfg.weights or cfg.download or cached_official(DEFAULT_ENCODER) is not None:
+        return DEFAULT_ENCODER, None
+    official = OFFICIAL_MODELS[DEFAULT_ENCODER]
+    return OFFLINE_ENCODER, (
+        f"no {DEFAULT_ENCODER} weights ({official.file_name}) found, using the offline encoder '{OFFLINE_ENCODER}'; "
+        f"pass --download or --weights FILE for the paper's encoder"
+    )
+
+
 def resolve_config(cfg: ExtractConfig) -> ExtractConfig:
-    """The config with the encoder's preset filled in: what the encoder and the manifest see."""
+    """The config with `auto` resolved and the encoder's preset filled in: what the encoder and the manifest see."""
+    cfg = dataclasses.replace(cfg, encoder=choose_encoder(cfg)[0])
     spec = encoder_spec(cfg.encoder)
     return apply_preset(cfg, spec.presets_for(cfg))
 
 
 def build_encoder(cfg: ExtractConfig) -> Encoder:
-    return encoder_spec(cfg.encoder).factory(resolve_config(cfg))
+    notice = choose_encoder(cfg)[1]
+    if notice:
+        _log.warning(notice)
+    resolved = resolve_config(cfg)
+    return encoder_spec(resolved.encoder).factory(resolved)
 
 
 def encoder_presets(name: str, cfg: ExtractConfig | None = None) -> Mapping[str, Mapping]:

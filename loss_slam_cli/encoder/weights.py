@@ -194,6 +194,12 @@ def _few(items: list[str], shown: int = 3) -> str:
 Downloader = Callable[..., Any]
 
 
+def cached_official(name: str) -> Path | None:
+    """The official weights of `name` in the torch hub cache, if they are there."""
+    cached = hub_checkpoint_dir() / OFFICIAL_MODELS[name].file_name
+    return cached if cached.is_file() else None
+
+
 def resolve_official(
     name: str,
     weights: str | Path | None,
