@@ -10,12 +10,8 @@ same run (fewer repeats: it is slow), and the largest relative difference of the
 
 from __future__ import annotations
 
-import datetime
 import json
-import os
-import platform
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +20,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from loss_slam_cli.atomic import write_text_atomic
+from machine_info import machine_info
 from loss_slam_cli.evaluate import EvalOptions, evaluate
 from loss_slam_cli.evaluate.sources import read_estimate, read_reference
 from loss_slam_cli.trajectory import Trajectory, write_tum
@@ -35,24 +32,6 @@ OPTIONS = EvalOptions(align=True, rpe=True, delta=1, delta_unit="f")
 OPTIONS_RPE_METRES_ALL_PAIRS = EvalOptions(align=True, ape=False, rpe=True, delta=1.0, delta_unit="m", all_pairs=True)
 
 
-def machine() -> dict:
-    info = {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "python": sys.version.split()[0],
-        "cpu_count": os.cpu_count(),
-        "numpy": np.__version__,
-        "date": datetime.datetime.now().isoformat(timespec="seconds"),
-    }
-    try:
-        import torch
-
-        info["torch_threads"] = torch.get_num_threads()
-    except ImportError:
-        info["torch_threads"] = None
-    if hasattr(os, "sched_getaffinity"):
-        info["cpus_usable"] = len(os.sched_getaffinity(0))
-    return info
 
 
 def make_pair(n: int, seed: int = 0) -> tuple[Trajectory, Trajectory]:
@@ -137,7 +116,7 @@ def main() -> None:
 
     out = {
         "benchmark": "eval",
-        "machine": machine(),
+        "machine": machine_info(),
         "poses": POSES,
         "matched_poses": result.matched_poses,
         "repeats": REPEATS,

@@ -20,11 +20,8 @@ method is meant to find: visible area >= min_area at load size and not touching 
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import platform
-import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -32,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from loss_slam_cli.atomic import write_text_atomic
+from machine_info import machine_info
 from loss_slam_cli.config import ExtractConfig, SegmentConfig
 from loss_slam_cli.encoder.store import FrameFeatures
 from loss_slam_cli.segment.cluster import cluster_descriptors
@@ -46,29 +44,6 @@ from loss_slam_cli.sim.world import make_world
 IOU_MATCH = 0.5
 
 
-def machine() -> dict:
-    info = {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "python": sys.version.split()[0],
-        "cpu_count": os.cpu_count(),
-        "cpus_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
-        "date": datetime.datetime.now().isoformat(timespec="seconds"),
-        "load_average_at_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-    }
-    try:
-        import torch
-
-        info["torch_threads"] = torch.get_num_threads()
-    except ImportError:
-        info["torch_threads"] = None
-    import cv2
-    import faiss
-
-    info["faiss"] = faiss.__version__
-    info["opencv"] = cv2.__version__
-    info["opencv_threads"] = cv2.getNumThreads()
-    return info
 
 
 def sim_frames(world_seeds: list[int], frames_per_world: int, width: int, height: int):
@@ -182,7 +157,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "segment.json"))
     args = ap.parse_args(argv)
 
-    info = machine()
+    info = machine_info()
     frames = list(sim_frames([int(s) for s in args.worlds.split(",")], args.frames, args.width, args.height))
     encoder = None
     levels = [float(x) for x in args.oracle_noise.split(",")] if args.encoder == "oracle" else [None]

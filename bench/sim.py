@@ -10,12 +10,9 @@ uncontended core would do. The renderer is single-threaded numpy (one core per p
 
 from __future__ import annotations
 
-import datetime
 import json
 import os
-import platform
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -23,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from loss_slam_cli.atomic import write_text_atomic
+from machine_info import machine_info
 from loss_slam_cli.config import SimConfig
 from loss_slam_cli.sim.path import loop_trajectory
 from loss_slam_cli.sim.render import default_intrinsics, render
@@ -33,21 +31,6 @@ FRAMES = 60
 REPEATS = 5
 
 
-def machine() -> dict:
-    info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "python": sys.version.split()[0], "cpu_count": os.cpu_count(), "numpy": np.__version__,
-            "date": datetime.datetime.now().isoformat(timespec="seconds")}
-    try:
-        import torch
-
-        info["torch_threads"] = torch.get_num_threads()
-    except ImportError:
-        info["torch_threads"] = None
-    if hasattr(os, "sched_getaffinity"):
-        info["cpus_usable"] = len(os.sched_getaffinity(0))
-    if hasattr(os, "getloadavg"):
-        info["load_average_1min_at_start"] = round(os.getloadavg()[0], 2)
-    return info
 
 
 def render_fps(width: int, height: int) -> dict:
@@ -81,7 +64,7 @@ def generate_fps(fmt: str, frames: int = 60) -> dict:
 
 
 def main() -> None:
-    result = {"machine": machine(), "render": {}, "generate": {}}
+    result = {"machine": machine_info(), "render": {}, "generate": {}}
     for w, h in RESOLUTIONS:
         result["render"][f"{w}x{h}"] = render_fps(w, h)
         print(f"render {w}x{h}: {result['render'][f'{w}x{h}']['fps_median']} frames/s (median)")

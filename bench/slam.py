@@ -22,10 +22,8 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import datetime
 import json
 import os
-import platform
 import pstats
 import statistics
 import subprocess
@@ -37,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from loss_slam_cli.atomic import write_text_atomic
+from machine_info import machine_info
 from loss_slam_cli.config import SimConfig, SlamConfig
 from loss_slam_cli.detections import read_detections, write_detections
 from loss_slam_cli.sim.generate import robot_trajectory
@@ -63,27 +62,6 @@ VARIANTS = {
 RESULTS = Path(__file__).resolve().parent / "results" / "slam.json"
 
 
-def machine() -> dict:
-    info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-            "python": sys.version.split()[0], "cpu_count": os.cpu_count(), "numpy": np.__version__,
-            "date": datetime.datetime.now().isoformat(timespec="seconds")}
-    try:
-        import gtsam
-
-        info["gtsam"] = getattr(gtsam, "__version__", "4.x")
-    except ImportError:
-        pass
-    try:
-        import torch
-
-        info["torch_threads"] = torch.get_num_threads()
-    except ImportError:
-        info["torch_threads"] = None
-    if hasattr(os, "sched_getaffinity"):
-        info["cpus_usable"] = len(os.sched_getaffinity(0))
-    if hasattr(os, "getloadavg"):
-        info["load_average_1min_at_start"] = round(os.getloadavg()[0], 2)
-    return info
 
 
 def make_inputs(folder: Path, frames: int, objects: int, seed: int) -> tuple[Path, Path]:
@@ -245,7 +223,7 @@ def main() -> None:
         return
     if args.quick:
         args.frames, args.repeats, args.seeds = 600, 1, 1
-    info = machine()
+    info = machine_info()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         det_path, gt_path = make_inputs(Path(tmp), args.frames, args.objects, args.world_seed)
