@@ -269,19 +269,6 @@ def closed_set_frame(
         if lifted is None:
             dropped += 1
             continue
-        detections.append(
-            Detection(
-                latent=one_hot(obj.class_id, ext.num_classes),
-                pixel=lifted.pixel,
-                bbox=lifted.bbox,
-                area=lifted.area,
-                bearing=lifted.bearing,
-                range=lifted.range,
-                point=lifted.point,
-                depth_spread=lifted.depth_spread,
-                class_id=obj.class_id,
-                score=obj.score,
-            )
-        )
+        detections.append(lifted.detection(one_hot(obj.class_id, ext.num_classes), class_id=obj.class_id, score=obj.score))
         masks.append(mask)
     return detections, masks, dropped

@@ -13,9 +13,11 @@ measured along z, range = depth / bearing_z and point = bearing * range (so poin
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from loss_slam_cli.detections import Detection
 from loss_slam_cli.segment.instances import erode
 from loss_slam_cli.segment.resample import resize_nearest
 
@@ -30,6 +32,20 @@ class LiftedMask:
     point: np.ndarray
     depth: float
     depth_spread: float
+
+    def detection(self, latent: np.ndarray, **fields: Any) -> Detection:
+        """This mask's geometry as a Detection with the given latent (and cluster, class id, ...)."""
+        return Detection(
+            latent=latent,
+            pixel=self.pixel,
+            bbox=self.bbox,
+            area=self.area,
+            bearing=self.bearing,
+            range=self.range,
+            point=self.point,
+            depth_spread=self.depth_spread,
+            **fields,
+        )
 
 
 def bearing_through(K: np.ndarray, u: float, v: float) -> np.ndarray:

@@ -108,18 +108,6 @@ def segment_frame(
             if lifted is None:
                 debug.dropped_no_depth += 1
                 continue
-            detections.append(
-                Detection(
-                    latent=clustering.centroids[c].astype(np.float64),
-                    pixel=lifted.pixel,
-                    bbox=lifted.bbox,
-                    area=lifted.area,
-                    bearing=lifted.bearing,
-                    range=lifted.range,
-                    point=lifted.point,
-                    depth_spread=lifted.depth_spread,
-                    cluster=c,
-                    saliency=float(mean_saliency[c]),
-                )
-            )
+            latent = clustering.centroids[c].astype(np.float64)
+            detections.append(lifted.detection(latent, cluster=c, saliency=float(mean_saliency[c])))
     return detections, debug
