@@ -4,7 +4,8 @@
     python bench/encoder.py --tiny my_vit.pth    # another train-encoder model in the tiny_dino slot
     python bench/encoder.py --worlds 3 --frames 3 --presets fast   # quicker
 
-Frames are rendered at 640x480 from worlds of seeds BENCH_SEEDS (train-encoder's model saw seeds 1000+).
+Frames are rendered at 640x480 from worlds of seeds BENCH_SEEDS (train-encoder's model saw seeds 1000+),
+evenly along two laps of the robot's loop, so that each place (and its objects) is seen twice.
 Per encoder and preset:
 (a) recall: the share of ground-truth objects with >= 2,000 visible pixels that `segment` (paper settings)
     returns as a detection with IoU >= 0.5 at load size; precision: the share of detections that match one;
@@ -16,7 +17,8 @@ Per encoder and preset:
     segment with tiny_dino and classic at their chosen presets, then `loss-slam experiment noise-sweep`
     (odometry noise x1..5, unaligned translation APE of noisy odometry, geometric-only and open-set ML/MM/EM).
 `raw_patches` (8x8 RGB patches, ImageNet-normalised) has no saliency of its own: it borrows classic's.
-`oracle` (ground-truth region codes, segment/oracle_features.py) is segment's own ceiling on these frames:
+`oracle` (ground-truth region codes, segment/oracle_features.py) is segment's own ceiling on these frames
+(its codes are per object, not per appearance, so its AUC says nothing):
 segment drops components touching the image border and those under min_area at load size, so (a) is also
 given over the objects that do not touch the border.
 """
@@ -80,7 +82,8 @@ def render_frames(seeds: tuple[int, ...], per_world: int) -> list[BenchFrame]:
     for seed in seeds:
         world = make_world(seed)
         app = {o.id: o.appearance_id for o in world.objects}
-        poses = loop_trajectory(max(per_world, 2), loops=1).poses()[:per_world]
+        # two laps: every place is seen twice (as a SLAM revisit), from a slightly different viewpoint
+        poses = loop_trajectory(max(per_world, 2), loops=2).poses()[:per_world]
         for i, T in enumerate(poses):
             rgb, depth, ids = render(world, T, K, WIDTH, HEIGHT, np.random.default_rng([seed, i]))
             out.append(BenchFrame(seed, i, rgb, depth, ids, K, app))
@@ -190,8 +193,9 @@ class OracleEncoder:
         from loss_slam_cli.segment.oracle_features import load_shape_for, oracle_features
 
         assert self.frame is not None and self.frame.rgb is rgb
+        # one code per object id in every frame (seed 0); only the noise differs from frame to frame
         ff = oracle_features(self.frame.ids, load_shape=load_shape_for(self.frame.ids.shape, self.load_size),
-                             stride=self.stride, seed=self.frame.index)
+                             stride=self.stride, rng=np.random.default_rng([self.frame.world, self.frame.index]))
         return DenseFeatures(ff.descriptors.astype(np.float32), ff.saliency, ff.load_shape, ff.patch_size, ff.stride)
 
 
@@ -283,7 +287,7 @@ def _jsonable(d: Any) -> Any:
 def machine() -> dict[str, Any]:
     return {"platform": platform.platform(), "processor": platform.processor(), "cpu_count": os.cpu_count(),
             "torch_threads": torch.get_num_threads(), "torch": torch.__version__,
-            "load_average_at_start": os.getloadavg()[0],
+            "load_average_1min": os.getloadavg()[0],
             "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
 
 
@@ -353,8 +357,8 @@ def noise_sweep(encoders: dict[str, str], tiny_weights: str, workdir: Path, seed
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--worlds", type=int, default=len(BENCH_SEEDS))
-    ap.add_argument("--frames", type=int, default=5, help="frames per world")
+    ap.add_argument("--worlds", type=int, default=3)
+    ap.add_argument("--frames", type=int, default=6, help="frames per world (even: half per lap)")
     ap.add_argument("--presets", default="paper,fast")
     ap.add_argument("--encoders", default="tiny_dino,classic,random_vit,raw_patches,oracle")
     ap.add_argument("--tiny", default="", help="weights for the tiny_dino slot (default: the shipped model)")
@@ -366,6 +370,7 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(args.threads)
     seeds = BENCH_SEEDS[: args.worlds]
     t0 = time.time()
+    started = machine()
     frames = render_frames(seeds, args.frames)
     seg_cfg = segment_preset(SegmentConfig(preset=args.segment_preset))
     wanted = args.encoders.split(",")
@@ -388,7 +393,8 @@ def main(argv: list[str] | None = None) -> None:
             sweep = noise_sweep(chosen, args.tiny, Path(tmp), args.sweep_seeds)
     report = {
         "bench": "encoder",
-        "machine": machine(),
+        "machine": started,
+        "load_average_1min_at_end": os.getloadavg()[0],
         "setup": {"world_seeds": list(seeds), "frames_per_world": args.frames, "image": [WIDTH, HEIGHT],
                   "min_visible_px": MIN_VISIBLE_PX, "iou_match": IOU_MATCH, "segment_preset": args.segment_preset,
                   "tiny_weights": args.tiny or "shipped loss_slam_cli/models/tiny_dino.pth",

@@ -29,7 +29,7 @@ ORIENTATION_BINS = 8
 
 @dataclass(frozen=True)
 class ClassicParams:
-    load_size: int = 240  # smaller image side after resizing
+    load_size: int = 350  # smaller image side after resizing
     patch_size: int = 8
     stride: int = 4
     scales: tuple[int, ...] = (1, 3, 9)  # window widths in patches
@@ -117,7 +117,9 @@ class ClassicEncoder:
 
     def describe(self) -> dict[str, Any]:
         d = asdict(self.params)
-        d["encoder"] = self.name
+        d["name"] = self.name
+        d["dtype"] = "float32"
+        d["descriptor_dim"] = 15 * len(self.params.scales)
         d["scales"] = list(self.params.scales)
         d["scale_weights"] = list(self.params.scale_weights)
         return d
