@@ -130,3 +130,19 @@ def test_cli_errors_are_one_line(tmp_path):
     assert exc.value.code == 1
     with pytest.raises(InputError):
         read_manifest(bad)
+
+
+def test_init_starts_from_given_weights_and_takes_their_architecture(trained, tmp_path):
+    root, data, _ = trained
+    torch.manual_seed(5)
+    official_like = VisionTransformer(img_size=48, patch_size=8, embed_dim=64, depth=1, num_heads=1)  # 6x6 grid
+    init = tmp_path / "init.pth"
+    torch.save(official_like.state_dict(), init)
+    cfg = dataclasses.replace(CFG, steps=1, depth=5, embed_dim=128)  # overridden by the file's shapes
+    m = train_and_save(cfg, [str(data)], tmp_path / "adapted.pth", init=init, progress=False)
+    assert m["arch"]["depth"] == 1 and m["arch"]["embed_dim"] == 64 and m["arch"]["img_size"] == 48
+    assert m["training"]["init"]["sha256"]
+    adapted = torch.load(tmp_path / "adapted.pth", weights_only=True)
+    # one small step away from the init, not a fresh random model
+    delta = (adapted["blocks.0.attn.qkv.weight"] - official_like.state_dict()["blocks.0.attn.qkv.weight"]).abs().max()
+    assert 0 < float(delta) < 0.05
