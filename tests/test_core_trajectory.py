@@ -86,3 +86,15 @@ def test_pose_conversions_roundtrip():
 def test_format_tum_is_deterministic():
     traj = random_trajectory()
     assert format_tum(traj) == format_tum(random_trajectory())
+
+
+def test_atomic_writes_get_the_usual_permissions(tmp_path):
+    import os
+    import stat
+
+    path = tmp_path / "t.tum"
+    write_tum(path, random_trajectory(3))
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
