@@ -26,6 +26,7 @@ import numpy as np
 
 from loss_slam_cli.atomic import write_text_atomic
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.input_files import read_text
 
 SCHEMA = "loss-slam/detections"
 VERSION = 1
@@ -131,12 +132,7 @@ def write_detections(
 
 def read_detections(path: str | Path) -> DetectionsFile:
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, "no such detections file") from None
-    except UnicodeDecodeError:
-        raise InputError(path, "not a UTF-8 text file") from None
+    text = read_text(path, "detections file")
     lines = [ln for ln in text.splitlines() if ln.strip()]
     if not lines:
         raise InputError(path, "empty detections file")

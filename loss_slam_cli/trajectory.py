@@ -14,6 +14,7 @@ import numpy as np
 
 from loss_slam_cli.atomic import write_text_atomic
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.input_files import read_text
 from loss_slam_cli.transforms import poses_to_tq, tq_to_poses
 
 
@@ -88,15 +89,7 @@ def parse_tum(text: str, source: str | Path = "<string>") -> Trajectory:
 def read_tum(path: str | Path) -> Trajectory:
     """Read a TUM trajectory file."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except IsADirectoryError:
-        raise InputError(path, "is a folder, expected a TUM trajectory file") from None
-    except UnicodeDecodeError:
-        raise InputError(path, "not a text file (cannot decode as UTF-8)") from None
-    return parse_tum(text, path)
+    return parse_tum(read_text(path), path)
 
 
 def format_tum(trajectory: Trajectory, header: str | None = None) -> str:

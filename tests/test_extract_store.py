@@ -12,7 +12,7 @@ from loss_slam_cli.config import ExtractConfig
 from loss_slam_cli.encoder.extract import extract_frames, select_keyframes
 from loss_slam_cli.encoder.registry import build_encoder, resolve_config
 from loss_slam_cli.encoder.store import FeatureStore
-from loss_slam_cli.encoder.weights import sha256_file
+from loss_slam_cli.input_files import sha256_file
 from loss_slam_cli.errors import InputError, UsageError
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.input_files import read_text
 
 CALIBRATION_FILE = "calibration.txt"
 GIVEN_INTRINSICS = "--intrinsics / [dataset] intrinsics"  # where K came from when the user gave it
@@ -57,10 +58,7 @@ def parse_intrinsics_option(text: str) -> list[float]:
 
 def read_calibration_file(path: Path) -> np.ndarray:
     """K from a calibration file (one line `fx fy cx cy`, `#` comments)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise InputError(path, "not a text file (cannot decode as UTF-8)") from None
+    text = read_text(path, "calibration file")
     rows = [(n, line.split()) for n, line in enumerate(text.splitlines(), start=1) if line.strip() and not line.startswith("#")]
     if len(rows) != 1:
         raise InputError(path, f"expected exactly one line 'fx fy cx cy', found {len(rows)} non-comment lines")

@@ -28,6 +28,7 @@ from loss_slam_cli.datasets.intrinsics import (
 from loss_slam_cli.datasets.sequence import IndexedSequence, Stream
 from loss_slam_cli.datasets.sync import associate_one_to_one, poses_at
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.input_files import read_text
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.trajectory import read_tum
 
@@ -48,12 +49,7 @@ def format_image_list(entries: list[tuple[float, str]], what: str) -> str:
 
 def read_image_list(path: Path) -> tuple[np.ndarray, list[str]]:
     """Stamps and relative file names of an rgb.txt / depth.txt; every listed file must exist."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except UnicodeDecodeError:
-        raise InputError(path, "not a text file (cannot decode as UTF-8)") from None
+    text = read_text(path)
     stamps: list[float] = []
     names: list[str] = []
     for lineno, line in enumerate(text.splitlines(), start=1):

@@ -13,7 +13,6 @@ shapes). A file that does not fit the model is a one-line error naming the keys 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import pickle
 import zipfile
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ import torch
 
 from loss_slam_cli.encoder.vit import ViTArch, VisionTransformer
 from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.input_files import sha256_file
 
 DINO_URL_ROOT = "https://dl.fbaipublicfiles.com/dino/"
 
@@ -66,14 +66,6 @@ class Checkpoint:
 def hub_checkpoint_dir() -> Path:
     """`$TORCH_HOME/hub/checkpoints` (torch's default: ~/.cache/torch/hub/checkpoints)."""
     return Path(torch.hub.get_dir()) / "checkpoints"
-
-
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def read_checkpoint(path: str | Path, source: str = "file") -> Checkpoint:

@@ -34,6 +34,7 @@ import numpy as np
 
 from loss_slam_cli.detections import Detection
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.input_files import read_text
 from loss_slam_cli.segment.lift import lift_mask
 
 SCHEMA = "loss-slam/external-detections"
@@ -146,12 +147,7 @@ def _parse_frame(d: Any, line: int, base: Path) -> ExternalFrame:
 def read_external_detections(path: str | Path, num_classes: int = 0) -> ExternalDetections:
     """Read and validate an external detections file (format: module docstring)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(path, "no such detections file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"cannot read ({type(exc).__name__})") from None
+    text = read_text(path, "detections file")
     base = path.parent
     header: dict[str, Any] = {}
     frames: list[ExternalFrame] = []

@@ -32,6 +32,7 @@ from loss_slam_cli.config import DatasetConfig, SegmentConfig
 from loss_slam_cli.detections import Detection, FrameDetections, write_detections
 from loss_slam_cli.encoder.store import FeatureStore
 from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.input_files import sha256_file
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.segment.presets import apply_preset
 from loss_slam_cli.segment.resample import resize_nearest
@@ -145,14 +146,6 @@ def _resolve_dataset(
 
 def _digest(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def _file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 class _FrameCache:
@@ -278,7 +271,7 @@ def _open_set(
         feature_file = store.frame_path(index)
         if not feature_file.is_file():
             raise InputError(feature_file, "missing feature file (run `loss-slam extract` again)")
-        return _digest({"v": CACHE_VERSION, "params": params, "features": _file_sha256(feature_file), "dataset": dataset_id})
+        return _digest({"v": CACHE_VERSION, "params": params, "features": sha256_file(feature_file), "dataset": dataset_id})
 
     def outputs_of(index: int) -> list[Path]:
         return _extra_outputs(index, overlays, masks_dir if cfg.save_masks else None)
@@ -323,7 +316,7 @@ def _closed_set(
     indices = [int(i) for i in manifest["frames"]] if manifest and "frames" in manifest else sorted(by_frame)
     params = {k: getattr(cfg, k) for k in _CLOSED_SET_KEYS}
     file_key = {"v": CACHE_VERSION, "params": params, "num_classes": ext.num_classes,
-                "file": _file_sha256(ext.path), "dataset": dataset_id}
+                "file": sha256_file(ext.path), "dataset": dataset_id}
     masks_dir = run_dir / "masks_closed_set"
     report = SegmentReport(path=Path(out) if out else run_dir / CLOSED_SET_OUTPUT, mode="closed-set")
 
