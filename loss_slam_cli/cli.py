@@ -76,28 +76,19 @@ def _show_notices() -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: one-line errors and exit codes instead of tracebacks."""
-    import click
+    """Entry point: one-line errors and exit codes instead of tracebacks.
 
+    Typer (standalone mode) handles usage errors, --help and exits itself; what reaches here is ours."""
     from loss_slam_cli.errors import LossSlamError
 
     _show_notices()
     try:
-        app(args=argv, standalone_mode=False)
+        app(args=argv, prog_name="loss-slam")
     except LossSlamError as exc:
         typer.echo(f"loss-slam: error: {exc}", err=True)
-        sys.exit(exc.exit_code)
-    except click.exceptions.Exit as exc:
-        sys.exit(exc.exit_code)
-    except click.exceptions.Abort:
-        typer.echo("loss-slam: interrupted", err=True)
-        sys.exit(130)
-    except click.ClickException as exc:
-        exc.show()
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         typer.echo("loss-slam: interrupted", err=True)
         sys.exit(130)
     except BrokenPipeError:
         sys.exit(0)
-    sys.exit(0)
