@@ -161,3 +161,13 @@ def test_slam_runs_the_front_end_when_the_run_has_no_detections(tiny_dataset, tm
     # the second run reused every cached feature and segment file, and gave the same trajectory
     assert [p.stat().st_mtime_ns for p in cached] == stamps
     assert (run / "trajectory.tum").read_bytes() == trajectory
+
+
+def test_slam_front_end_encoder_flag_overrides_the_config(tiny_dataset, tmp_path, main):
+    cfg = tmp_path / "fast.toml"
+    cfg.write_text('[extract]\nencoder = "dino_vits8"\npreset = "fast"\n[segment]\npreset = "fast"\n')
+    run = tmp_path / "run"
+    r = main("--config", cfg, "slam", tiny_dataset, "--run", run, "--encoder", "classic",
+             "--odometry", "noisy-gt:1", "--no-progress", "--no-map-png")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads((run / "features" / "manifest.json").read_text())["encoder"]["name"] == "classic"

@@ -13,6 +13,7 @@ from loss_slam_cli.config import DatasetConfig
 _DA = "Data association"
 _NOISE = "Noise models"
 _RUN = "Run"
+_FRONT = "Front end (extract + segment, when RUN has no detections)"
 
 
 def register(app: typer.Typer) -> None:
@@ -33,6 +34,9 @@ def register(app: typer.Typer) -> None:
         range_sigma: Optional[float] = typer.Option(None, "--range-sigma", help="Range noise at 0 m. \\[default: 0.02]", rich_help_panel=_NOISE),
         range_sigma_quadratic: Optional[float] = typer.Option(None, "--range-sigma-quadratic", help="Range noise growth: sigma = range_sigma + this * r^2. \\[default: 0.01]", rich_help_panel=_NOISE),
         focal_length: Optional[float] = typer.Option(None, "--focal-length", help="Pixels. \\[default: detections header, else the dataset's K]", rich_help_panel=_NOISE),
+        encoder: Optional[str] = typer.Option(None, "--encoder", help="Front-end encoder when RUN has no features (see `extract --help`). \\[default: auto: dino_vits8 where its weights are at hand, else the offline encoder]", rich_help_panel=_FRONT),
+        weights: Optional[Path] = typer.Option(None, "--weights", help="Encoder weights file.", rich_help_panel=_FRONT),
+        download: Optional[bool] = typer.Option(None, "--download", help="Fetch the official DINO weights if none are local.", rich_help_panel=_FRONT),
         seed: Optional[int] = typer.Option(None, "--seed", help="Seed of noisy-gt odometry when the spec has none. \\[default: 0]", rich_help_panel=_RUN),
         map_png: Optional[bool] = typer.Option(None, "--map-png/--no-map-png", help="Write RUN/map.png. \\[default: yes]", rich_help_panel=_RUN),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar.", rich_help_panel=_RUN),
@@ -65,7 +69,10 @@ def register(app: typer.Typer) -> None:
             alpha=alpha, beta=beta, search_radius=search_radius, pixel_sigma=pixel_sigma, range_sigma=range_sigma,
             range_sigma_quadratic=range_sigma_quadratic, focal_length=focal_length, seed=seed, map_png=map_png,
         )
-        cfg = dataclasses.replace(ctx.obj, dataset=dataset, slam=slam_cfg)
+        extract_cfg = override(
+            ctx.obj.extract, encoder=encoder, weights=None if weights is None else str(weights), download=download
+        )
+        cfg = dataclasses.replace(ctx.obj, dataset=dataset, slam=slam_cfg, extract=extract_cfg)
         run_dir = run if run is not None else Path("runs") / (dataset_path.stem if dataset_path.is_file() else dataset_path.resolve().name)
         outcome = run_slam(dataset_path, run_dir, cfg, progress=progress)
         Console().print(summary_table(outcome.report, outcome.paths))
