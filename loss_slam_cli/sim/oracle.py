@@ -132,7 +132,10 @@ def oracle_detections(
         raise ValueError(f"{len(stamps)} timestamps but {len(poses)} poses")
     K = np.asarray(K, dtype=float)
     W, H = int(image_size[0]), int(image_size[1])
-    masks = None if visibility is None or callable(visibility) else list(visibility)
+    masks = None
+    if visibility is not None and not callable(visibility):
+        # a sequence is indexed frame by frame (a lazy mask folder stays lazy); any other iterable is listed
+        masks = visibility if hasattr(visibility, "__getitem__") and hasattr(visibility, "__len__") else list(visibility)
     if masks is not None and len(masks) != len(poses):
         raise ValueError(f"{len(masks)} visibility masks but {len(poses)} poses")
     objects = list(objects)
@@ -144,13 +147,14 @@ def oracle_detections(
         T_cw = invert(T_wc)
         cam = T_wc[:3, 3]
         dets: list[Detection] = []
+        frame_mask = masks[i] if masks is not None else None
         for obj, box in zip(objects, corners):
             p = T_cw[:3, :3] @ np.asarray(obj.center, dtype=float) + T_cw[:3, 3]
             r_true = float(np.linalg.norm(p))
             if p[2] < min_range or r_true > max_range:
                 continue
-            if masks is not None:
-                ys, xs = np.nonzero(masks[i] == obj.id)
+            if frame_mask is not None:
+                ys, xs = np.nonzero(frame_mask == obj.id)
                 if len(xs) < min_area:
                     continue
                 x0, y0, x1, y1 = xs.min(), ys.min(), xs.max() + 1, ys.max() + 1
