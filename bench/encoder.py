@@ -51,7 +51,7 @@ from loss_slam_cli.encoder.classic import (  # noqa: E402
 from loss_slam_cli.encoder.dino import DenseSettings, ViTDenseEncoder  # noqa: E402
 from loss_slam_cli.encoder.presets import apply_preset  # noqa: E402
 from loss_slam_cli.encoder.shipped import build_tiny_dino, tiny_dino_presets  # noqa: E402
-from loss_slam_cli.encoder.store import FrameFeatures  # noqa: E402
+from loss_slam_cli.feature_store import FrameFeatures  # noqa: E402
 from loss_slam_cli.encoder.vit import VisionTransformer  # noqa: E402
 from loss_slam_cli.segment.open_set import segment_frame  # noqa: E402
 from loss_slam_cli.segment.presets import apply_preset as segment_preset  # noqa: E402

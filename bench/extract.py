@@ -103,7 +103,7 @@ def same_segmentation(rgb: np.ndarray, exact, approx) -> dict:
     (float16 descriptors): chosen k, salient clusters, instances and their mask IoU; and the share of bfloat16
     descriptors that fall in the same cluster as their float32 twins under the float32 centroids."""
     from loss_slam_cli.config import SegmentConfig
-    from loss_slam_cli.encoder.store import FrameFeatures
+    from loss_slam_cli.feature_store import FrameFeatures
     from loss_slam_cli.segment.cluster import l2_normalise
     from loss_slam_cli.segment.open_set import segment_frame
 

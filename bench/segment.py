@@ -31,7 +31,7 @@ import numpy as np
 from loss_slam_cli.atomic import write_text_atomic
 from machine_info import machine_info
 from loss_slam_cli.config import ExtractConfig, SegmentConfig
-from loss_slam_cli.encoder.store import FrameFeatures
+from loss_slam_cli.feature_store import FrameFeatures
 from loss_slam_cli.segment.cluster import cluster_descriptors
 from loss_slam_cli.segment.open_set import segment_frame
 from loss_slam_cli.segment.oracle_features import load_shape_for, oracle_features

@@ -80,11 +80,12 @@ def single_run(det_path: Path, gt_path: Path, variant: str, multiplier: float, s
     """One back-end run in this process (called in a fresh subprocess by `speed`)."""
     import dataclasses
 
-    from loss_slam_cli.slam.accuracy import ape_rmse
+    from loss_slam_cli.pipeline.accuracy import ape_rmse
     from loss_slam_cli.slam.da_quality import association_quality
-    from loss_slam_cli.slam.keyframe_loop import run_keyframe_loop
+    from loss_slam_cli.pipeline.backend_loop import run_backend
     from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry
-    from loss_slam_cli.slam.run import focal_length, peak_rss_mb, slam_params, timing_summary
+    from loss_slam_cli.pipeline.report import peak_rss_mb, timing_summary
+    from loss_slam_cli.pipeline.slam_run import focal_length, slam_params
 
     dets = read_detections(det_path)
     gt = read_tum(gt_path)
@@ -95,16 +96,16 @@ def single_run(det_path: Path, gt_path: Path, variant: str, multiplier: float, s
                             groundtruth=gt, sigma_rotation=0, sigma_translation=0, noisy_gt_base_std=0.001, max_gap=1.0)
     params = slam_params(cfg, focal_length(cfg, dets, None))
     t0, c0 = time.perf_counter(), time.process_time()
-    result = run_keyframe_loop(dets.frames, odo, params, dets.latent_dim)
+    result = run_backend(dets.frames, odo, params, dets.latent_dim)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     timing = timing_summary(result, wall)
     quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations) or {}
     return {
-        "keyframes": len(result.keyframe_frames),
+        "keyframes": len(result.keyframe_frame_indices),
         "loop_wall_s": wall,
         "loop_cpu_s": cpu,
         "keyframes_per_second": timing["keyframes_per_second"],
-        "keyframes_per_cpu_second": len(result.keyframe_frames) / cpu,
+        "keyframes_per_cpu_second": len(result.keyframe_frame_indices) / cpu,
         "per_keyframe_ms": timing["per_keyframe_ms"],
         "per_keyframe_cpu_ms": timing["per_keyframe_cpu_ms"],
         "stage_seconds": result.stage_seconds,
@@ -170,8 +171,8 @@ def sweep(det_path: Path, gt_path: Path, multipliers: list[float], seeds: int, o
           variants: tuple[str, ...] = ("odometry", "geometric", "ml", "mm", "em")) -> dict:
     import dataclasses
 
-    from loss_slam_cli.slam.experiment import noise_sweep, summarise
-    from loss_slam_cli.slam.run import focal_length
+    from loss_slam_cli.pipeline.experiment import noise_sweep, summarise
+    from loss_slam_cli.pipeline.slam_run import focal_length
 
     dets = read_detections(det_path)
     gt = read_tum(gt_path)

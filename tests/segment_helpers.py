@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from loss_slam_cli.encoder.store import FeatureStore, FrameFeatures
+from loss_slam_cli.feature_store import FeatureStore, FrameFeatures
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.segment.oracle_features import oracle_features
 

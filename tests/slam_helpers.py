@@ -13,9 +13,10 @@ from loss_slam_cli.sim.oracle import oracle_detections
 from loss_slam_cli.sim.path import camera_pose, keyframe_stamps
 from loss_slam_cli.sim.render import default_intrinsics
 from loss_slam_cli.sim.world import SimObject, make_world
-from loss_slam_cli.slam.keyframe_loop import SlamParams, SlamResult, run_keyframe_loop
+from loss_slam_cli.pipeline.backend_loop import run_backend
+from loss_slam_cli.slam.backend import SlamParams, SlamResult
 from loss_slam_cli.slam.odometry_source import KeyframeOdometry, OdometrySpec, keyframe_odometry
-from loss_slam_cli.slam.run import slam_params
+from loss_slam_cli.pipeline.slam_run import slam_params
 from loss_slam_cli.trajectory import Trajectory
 
 WIDTH, HEIGHT = 320, 240
@@ -60,7 +61,7 @@ def corridor(
 
 
 def run(frames, odometry, backend="em", **overrides) -> SlamResult:
-    return run_keyframe_loop(frames, odometry, params(backend, **overrides), LATENT_DIM)
+    return run_backend(frames, odometry, params(backend, **overrides), LATENT_DIM)
 
 
 def landmark_of(result: SlamResult, gt_object_id: int) -> set[int]:

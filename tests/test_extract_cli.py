@@ -44,8 +44,8 @@ def test_extract_a_tum_folder(tmp_path, tiny_file, capsys):
     assert m["complete"] and m["encoder"]["load_size"] == 48
 
     code, out, err = cli(capsys, *command(data, tmp_path / "run", tiny_file, "--stride", "8", "--no-progress"))
-    assert code == 1 and len(err.strip().splitlines()) == 1
-    assert "manifest.json" in err and "encoder.stride: stored 4, asked 8" in err and "--overwrite" in err
+    assert code == 2 and len(err.strip().splitlines()) == 1  # the run's record: a contradicting option is a usage error
+    assert "run.json" in err and "--stride ([extract] stride) is 0 in this run, 8 now" in err and "--overwrite" in err
 
     code, out, err = cli(capsys, *command(data, tmp_path / "run", tiny_file, "--stride", "8", "--overwrite", "--every", "5"))
     assert code == 0 and "4 keyframes of 16 frames" in " ".join(out.split())

@@ -11,7 +11,7 @@ from extract_helpers import MemorySource, save_checkpoint, store_bytes, tiny_vit
 from loss_slam_cli.config import ExtractConfig
 from loss_slam_cli.encoder.extract import extract_frames, select_keyframes
 from loss_slam_cli.encoder.registry import build_encoder, resolve_config
-from loss_slam_cli.encoder.store import FeatureStore
+from loss_slam_cli.feature_store import FeatureStore
 from loss_slam_cli.input_files import sha256_file
 from loss_slam_cli.errors import InputError, UsageError
 

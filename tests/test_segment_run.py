@@ -12,7 +12,7 @@ from segment_helpers import MemorySequence, paint_frame, write_store
 
 from loss_slam_cli.config import SegmentConfig
 from loss_slam_cli.detections import read_detections
-from loss_slam_cli.encoder.store import FeatureStore
+from loss_slam_cli.feature_store import FeatureStore
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.segment.run import segment_run

@@ -81,7 +81,7 @@ def test_slam_with_oracle_detections_writes_every_output(dataset, tmp_path):
     report = json.loads((run / "report.json").read_text())
     assert report["keyframes"] == {"total": 40, "used": 40, "skipped_no_odometry": 0}
     assert report["keyframes_per_second"] > 0 and report["peak_rss_mb"] > 0
-    assert {"loop.association", "loop.isam2_update", "outputs"} <= set(report["stage_seconds"])
+    assert {"loop.association", "loop.isam2_update", "load_detections_and_odometry"} <= set(report["stage_seconds"])
     assert report["da_quality"]["precision"] == 1.0
     assert report["ape_vs_groundtruth"]["estimate"]["unaligned_rmse_m"] < report["ape_vs_groundtruth"]["odometry"]["unaligned_rmse_m"]
     assert (run / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -117,7 +117,7 @@ def test_bad_options_are_one_line_errors(dataset, tiny_dataset, tmp_path, main):
 def test_indeterminant_system_is_reported_as_one_line(dataset, tmp_path, monkeypatch, main):
     import gtsam
 
-    import loss_slam_cli.slam.keyframe_loop as loop
+    import loss_slam_cli.slam.backend as loop
 
     def bearing_only(pose_key, landmark_key, bearing, measured_range, noise):  # leaves the landmark's depth free
         return gtsam.BearingFactor3D(pose_key, landmark_key, gtsam.Unit3(bearing), gtsam.noiseModel.Isotropic.Sigma(2, 0.01))

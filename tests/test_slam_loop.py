@@ -7,7 +7,7 @@ from gtsam.symbol_shorthand import L, X
 
 from loss_slam_cli.detections import FrameDetections
 from loss_slam_cli.errors import OptimizationError
-from loss_slam_cli.slam.accuracy import ape_rmse
+from loss_slam_cli.pipeline.accuracy import ape_rmse
 from loss_slam_cli.slam.da_quality import association_quality
 from loss_slam_cli.slam.graph import IncrementalGraph
 from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry

@@ -17,9 +17,10 @@ from loss_slam_cli.config import ExtractConfig, TrainConfig
 from loss_slam_cli.datasets import open_sequence
 from loss_slam_cli.encoder.dino import DenseSettings, ViTDenseEncoder
 from loss_slam_cli.encoder.registry import build_encoder, resolve_config
-from loss_slam_cli.encoder.store import FeatureStore
+from loss_slam_cli.feature_store import FeatureStore
 from loss_slam_cli.encoder.train.export import read_manifest
 from loss_slam_cli.encoder.train.run import train_and_save
+from loss_slam_cli.pipeline.training_images import TrainingImages, collect
 from loss_slam_cli.encoder.vit import VisionTransformer
 from loss_slam_cli.errors import InputError
 
@@ -29,11 +30,15 @@ CFG = TrainConfig(embed_dim=64, depth=2, num_heads=1, patch_size=8, out_dim=32, 
                   warmup_steps=1, checkpoint_every=1, image_side=48)
 
 
+
+def _images(cfg: TrainConfig, data) -> TrainingImages:
+    return collect([str(data)], cfg.image_side, cfg.max_frames_per_source)
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("train")
     data = write_tum_folder(root / "tum", 4, height=48, width=64)
-    manifest = train_and_save(CFG, [str(data)], root / "model.pth", progress=False)
+    manifest = train_and_save(CFG, _images(CFG, data), root / "model.pth", progress=False)
     return root, data, manifest
 
 
@@ -87,7 +92,7 @@ def test_a_training_run_can_go_on_for_more_steps(trained, tmp_path):
     root, data, _ = trained
     out = tmp_path / "more.pth"
     (tmp_path / "more.pth.ckpt").write_bytes((root / "model.pth.ckpt").read_bytes())
-    m = train_and_save(dataclasses.replace(CFG, steps=3), [str(data)], out, progress=False)
+    m = train_and_save(dataclasses.replace(CFG, steps=3), _images(dataclasses.replace(CFG, steps=3), data), out, progress=False)
     assert m["training"]["steps"] == 3 and m["training"]["resumed_from_step"] == 2
 
 
@@ -139,7 +144,7 @@ def test_init_starts_from_given_weights_and_takes_their_architecture(trained, tm
     init = tmp_path / "init.pth"
     torch.save(official_like.state_dict(), init)
     cfg = dataclasses.replace(CFG, steps=1, depth=5, embed_dim=128)  # overridden by the file's shapes
-    m = train_and_save(cfg, [str(data)], tmp_path / "adapted.pth", init=init, progress=False)
+    m = train_and_save(cfg, _images(cfg, data), tmp_path / "adapted.pth", init=init, progress=False)
     assert m["arch"]["depth"] == 1 and m["arch"]["embed_dim"] == 64 and m["arch"]["img_size"] == 48
     assert m["training"]["init"]["sha256"]
     adapted = torch.load(tmp_path / "adapted.pth", weights_only=True)

@@ -78,7 +78,10 @@ def dataset_options(command: Callable[..., Any]) -> Callable[..., Any]:
         flags = {name: kwargs.pop(name, None) for name in DATASET_OPTIONS}
         obj = kwargs["ctx"].obj
         base = obj.dataset if obj is not None else DatasetConfig()
-        return command(*args, dataset=dataset_config(base, **flags), **kwargs)
+        dataset = dataset_config(base, **flags)
+        # the flags given (parsed), for a run folder's record of its inputs (pipeline/run_inputs.py)
+        kwargs["ctx"].meta["dataset_flags"] = {k: getattr(dataset, k) for k, v in flags.items() if v is not None}
+        return command(*args, dataset=dataset, **kwargs)
 
     del wrapper.__wrapped__  # typer must see the new signature, not the command's
     wrapper.__signature__ = signature.replace(parameters=params)  # type: ignore[attr-defined]

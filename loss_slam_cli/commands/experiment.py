@@ -49,11 +49,10 @@ def noise_sweep(
 
     from loss_slam_cli.atomic import write_text_atomic
     from loss_slam_cli.config import override
-    from loss_slam_cli.datasets import open_sequence
-    from loss_slam_cli.detections import read_detections
-    from loss_slam_cli.errors import InputError, UsageError
-    from loss_slam_cli.slam.experiment import noise_sweep as sweep, parse_multipliers, summarise, sweep_markdown
-    from loss_slam_cli.slam.run import focal_length, resolve_detections
+    from loss_slam_cli.errors import UsageError
+    from loss_slam_cli.pipeline.experiment import noise_sweep as sweep, parse_multipliers, summarise, sweep_markdown
+    from loss_slam_cli.pipeline.layout import RunLayout
+    from loss_slam_cli.pipeline.slam_run import prepare_run
 
     ms = parse_multipliers(multipliers)
     if seeds < 1:
@@ -61,13 +60,10 @@ def noise_sweep(
     chosen = [v.strip() for v in variants.split(",") if v.strip()]
     cfg = dataclasses.replace(ctx.obj, dataset=dataset, slam=override(ctx.obj.slam, detections=detections))
     out_dir = out if out is not None else Path("runs") / f"{dataset_path.resolve().name}-noise-sweep"
-    with open_sequence(dataset_path, cfg.dataset) as seq:
-        groundtruth, K = seq.groundtruth, seq.K
-    if groundtruth is None:
-        raise InputError(dataset_path, "no ground truth: the noise sweep perturbs ground-truth motion")
-    det_path, det_source = resolve_detections(dataset_path, out_dir, cfg, progress)
-    dets = read_detections(det_path)
-    f = focal_length(cfg.slam, dets, K)
+    prep = prepare_run(dataset_path, RunLayout(out_dir), cfg, progress, with_odometry=False,
+                       require_groundtruth="the noise sweep perturbs ground-truth motion")
+    groundtruth, dets, f = prep.groundtruth, prep.detections, prep.focal_length
+    det_path, det_source = prep.detections_path, prep.detections_source
     total = len(ms) * seeds * len(chosen)
     console = Console()
     if progress:

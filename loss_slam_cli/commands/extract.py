@@ -1,4 +1,4 @@
-"""`loss-slam extract DATASET --out RUN/`: DINO ViT descriptors and saliency per keyframe, into RUN/features/."""
+"""`loss-slam extract DATASET --run RUN/`: DINO ViT descriptors and saliency per keyframe, into RUN/features/."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from typing import Optional
 import typer
 
 from loss_slam_cli.commands.dataset_options import dataset_options
+from loss_slam_cli.commands.run_folder import RUN_PANEL, old_out_option, overwrite_option, run_option, settle_run
 from loss_slam_cli.config import DatasetConfig
 
 ENCODER_PANEL = "Encoder"
-RUN_PANEL = "Run"
 
 
 def _heads(text: str | None) -> list[int] | None:
@@ -30,8 +30,9 @@ def register(app: typer.Typer) -> None:
     @dataset_options
     def extract(
         ctx: typer.Context,
-        dataset_path: Path = typer.Argument(..., metavar="DATASET", help="TUM RGB-D folder, ROS1 .bag, ROS2 bag folder or .mcap file."),
-        out: Path = typer.Option(..., "--out", "-o", help="Run folder; features go to RUN/features/."),
+        dataset_path: Optional[Path] = typer.Argument(None, metavar="[DATASET]", help="TUM RGB-D folder, ROS1 .bag, ROS2 bag folder or .mcap file. \\[default: the one RUN records]"),
+        run: Optional[Path] = run_option(),
+        out: Optional[Path] = old_out_option(),
         encoder: Optional[str] = typer.Option(None, "--encoder", help="auto (default: dino_vits8, the paper's, where its weights are at hand, else the offline encoder), dino_vits8, dino_vits16, dino_vitb8, dino_vitb16, tiny_dino, classic, vit (any ViT checkpoint in the DINO key layout).", rich_help_panel=ENCODER_PANEL),
         weights: Optional[Path] = typer.Option(None, "--weights", help="Weights file (default: $TORCH_HOME/hub/checkpoints/<official name>).", rich_help_panel=ENCODER_PANEL),
         download: Optional[bool] = typer.Option(None, "--download", help="Fetch the official DINO weights if none are local (also implied by naming a dino_* --encoder).", rich_help_panel=ENCODER_PANEL),
@@ -47,7 +48,7 @@ def register(app: typer.Typer) -> None:
         device: Optional[str] = typer.Option(None, "--device", help="cpu (default) | cuda.", rich_help_panel=RUN_PANEL),
         batch_size: Optional[int] = typer.Option(None, "--batch-size", help="Frames per forward pass (default: 1).", rich_help_panel=RUN_PANEL),
         dtype: Optional[str] = typer.Option(None, "--dtype", help="auto (default: bfloat16 where the hardware has it) | float32 | bfloat16.", rich_help_panel=RUN_PANEL),
-        overwrite: bool = typer.Option(False, "--overwrite", help="Replace a feature store made with other parameters.", rich_help_panel=RUN_PANEL),
+        overwrite: bool = overwrite_option(),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar.", rich_help_panel=RUN_PANEL),
         dataset: DatasetConfig = None,  # type: ignore[assignment]
     ) -> None:
@@ -56,42 +57,38 @@ def register(app: typer.Typer) -> None:
 
         Examples:
 
-          loss-slam extract sample_data/sim_room --out runs/room
+          loss-slam extract sample_data/sim_room --run runs/room
 
-          loss-slam extract recording.bag --out runs/bag --preset fast --every 3
+          loss-slam extract recording.bag --run runs/bag --preset fast --every 3
 
-          loss-slam extract rgbd_dataset_freiburg1_xyz --out runs/fr1 --weights dino_deitsmall8_pretrain.pth --dtype float32
+          loss-slam extract rgbd_dataset_freiburg1_xyz --run runs/fr1 --weights dino_deitsmall8_pretrain.pth --dtype float32
         """
         from rich.console import Console
 
-        from loss_slam_cli.config import override
-        from loss_slam_cli.encoder.extract import extract_dataset
+        from loss_slam_cli.datasets import open_sequence
+        from loss_slam_cli.pipeline import preflight
+        from loss_slam_cli.pipeline.front_end import run_extract_stage
+        from loss_slam_cli.pipeline.run_inputs import record_inputs
 
         asked_for_dino = encoder is not None and encoder.startswith("dino_")
-        cfg = override(
-            ctx.obj.extract,
-            encoder=encoder,
-            weights=None if weights is None else str(weights),
-            download=True if asked_for_dino and download is None else download,
-            preset=preset,
-            load_size=load_size,
-            stride=stride,
-            layer=layer,
-            facet=facet,
-            saliency_heads=_heads(saliency_heads),
-            saliency_scale=saliency_scale,
-            saliency_stride=saliency_stride,
-            every=every,
-            device=device,
-            batch_size=batch_size,
-            dtype=dtype,
-        )
-        result = extract_dataset(dataset_path, out, dataset, cfg, overwrite=overwrite, progress=progress)
+        flags = {"extract": dict(
+            encoder=encoder, weights=None if weights is None else str(weights),
+            download=True if asked_for_dino and download is None else download, preset=preset, load_size=load_size,
+            stride=stride, layer=layer, facet=facet, saliency_heads=_heads(saliency_heads), saliency_scale=saliency_scale,
+            saliency_stride=saliency_stride, every=every, device=device, batch_size=batch_size, dtype=dtype,
+        )}
+        layout, path, cfg = settle_run(ctx, dataset_path, run if run is not None else out, flags, overwrite)
+        preflight.check_writable(layout.root)
+        with open_sequence(path, cfg.dataset) as sequence:  # first: a bad path fails before weights are read
+            result = run_extract_stage(
+                layout, sequence, cfg, overwrite=overwrite, progress=progress,
+                on_ready=lambda: record_inputs(layout, path, sequence.format, cfg, ["extract"]),
+            )
         m = result.manifest
         enc = m["encoder"]
         speed = f", {result.seconds_per_frame:.2f} s/frame" if result.seconds_per_frame else ""
         Console().print(
-            f"[bold]{len(m['frames'])} keyframes[/bold] of {m['dataset']['frames']} frames -> {out / 'features'} "
+            f"[bold]{len(m['frames'])} keyframes[/bold] of {m['dataset']['frames']} frames -> {layout.features} "
             f"({result.computed} encoded, {result.reused} kept{speed}); "
             f"{enc['name']} stride {enc.get('stride', '?')} at load size {enc.get('load_size', '?')}, {enc.get('dtype', '')}",
             highlight=False,

@@ -7,6 +7,11 @@ from typing import Optional
 
 import typer
 
+from loss_slam_cli.commands.dataset_options import dataset_options
+from loss_slam_cli.commands.run_folder import overwrite_option, run_option, settle_run
+from loss_slam_cli.config import DatasetConfig
+from loss_slam_cli.errors import InputError, UsageError
+
 _ALGO = "Algorithm (defaults = paper)"
 _CLOSED = "Closed-set baseline"
 _OUT = "Outputs"
@@ -14,13 +19,15 @@ _OUT = "Outputs"
 
 def register(app: typer.Typer) -> None:
     @app.command("segment")
+    @dataset_options
     def segment(
         ctx: typer.Context,
-        run: Path = typer.Argument(..., help="Run folder holding features/ (from `loss-slam extract`)."),
-        dataset: Optional[Path] = typer.Argument(
-            None, help="The RGB-D sequence (TUM folder, .bag, ROS2 bag dir, .mcap). \\[default: the one extract used]"
+        run_arg: Optional[Path] = typer.Argument(None, metavar="[RUN]", help="Run folder holding features/ (from `loss-slam extract`); or --run."),
+        dataset_path: Optional[Path] = typer.Argument(
+            None, metavar="[DATASET]", help="The RGB-D sequence (TUM folder, .bag, ROS2 bag dir, .mcap). \\[default: the one RUN records]"
         ),
-        fmt: Optional[str] = typer.Option(None, "--format", help="Dataset format: auto | tum | rosbag1 | rosbag2 | mcap."),
+        run: Optional[Path] = run_option(),
+        overwrite: bool = overwrite_option(),
         preset: Optional[str] = typer.Option(
             None, "--preset", help="paper | fast (fast: GrabCut on a box around each mask, not the whole image)."
         ),
@@ -89,6 +96,7 @@ def register(app: typer.Typer) -> None:
             rich_help_panel=_OUT,
         ),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar.", rich_help_panel=_OUT),
+        dataset: DatasetConfig = None,  # type: ignore[assignment]
     ) -> None:
         """Turn each frame's dense features into objects: FAISS k-means (elbow rule), saliency vote, erosion +
         GrabCut, connected components; each object = one latent vector (its cluster's centroid) + one 3-D point
@@ -106,21 +114,39 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from loss_slam_cli.config import override
+        from loss_slam_cli.datasets import open_sequence
+        from loss_slam_cli.pipeline import preflight
+        from loss_slam_cli.pipeline.front_end import run_segment_stage
+        from loss_slam_cli.pipeline.run_inputs import record_inputs
         from loss_slam_cli.segment.presets import apply_preset
-        from loss_slam_cli.segment.run import segment_run
 
-        dataset_cfg = override(ctx.obj.dataset, format=fmt)
-        cfg = override(
-            ctx.obj.segment, preset=preset, k_max=k_max, elbow_ratio=elbow_ratio, elbow_pick=elbow_pick,
+        if run is None:
+            run, dataset_path = run_arg, dataset_path
+        elif run_arg is not None:
+            if dataset_path is not None:
+                raise UsageError("segment takes the run folder once: RUN or --run RUN, then the DATASET")
+            dataset_path = run_arg  # `segment DATASET --run RUN`
+        if run is None:
+            raise UsageError("give the run folder: segment RUN (or --run RUN)")
+        flags = {"segment": dict(
+            preset=preset, k_max=k_max, elbow_ratio=elbow_ratio, elbow_pick=elbow_pick,
             train_every=train_every, niter=niter, nredo=nredo, seed=seed, threads=threads,
             saliency_threshold=saliency_threshold, erosion_kernel=erosion_kernel,
             grabcut_iterations=grabcut_iterations, grabcut_roi_margin=grabcut_roi_margin, min_area=min_area,
             drop_border=drop_border, save_masks=save_masks,
             external_detections=None if detections is None else str(detections),
             num_classes=num_classes, min_score=min_score, max_time_diff=max_time_diff,
-        )
-        cfg = apply_preset(cfg)
-        report = segment_run(run, dataset, dataset_cfg, cfg, overlays_dir=overlays, progress=progress, out=out)
+        )}
+        apply_preset(override(ctx.obj.segment, **flags["segment"]))  # bad options fail before the run folder is read
+        if detections is not None and not detections.is_file():
+            raise InputError(detections, "no such detections file (--detections)")
+        layout, path, run_cfg = settle_run(ctx, dataset_path, run, flags, overwrite)
+        cfg = apply_preset(run_cfg.segment)
+        preflight.check_writable(layout.root)
+        with open_sequence(path, run_cfg.dataset) as sequence:
+            preflight.check_intrinsics(sequence, str(path))
+            record_inputs(layout, path, sequence.format, run_cfg, ["segment"])
+            report = run_segment_stage(layout, sequence, run_cfg, progress=progress, overlays=overlays, out=out)
 
         table = Table(title=f"segment ({report.mode}, preset {cfg.preset})", show_header=False)
         table.add_column(style="bold")

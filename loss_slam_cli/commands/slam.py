@@ -8,11 +8,12 @@ from typing import Optional
 import typer
 
 from loss_slam_cli.commands.dataset_options import dataset_options
+from loss_slam_cli.commands.run_folder import overwrite_option, run_option, settle_run
 from loss_slam_cli.config import DatasetConfig
 
 _DA = "Data association"
 _NOISE = "Noise models"
-_RUN = "Run"
+_RUN = "Run"  # the same panel as run_folder.RUN_PANEL
 _FRONT = "Front end (extract + segment, when RUN has no detections)"
 
 
@@ -21,8 +22,8 @@ def register(app: typer.Typer) -> None:
     @dataset_options
     def slam(
         ctx: typer.Context,
-        dataset_path: Path = typer.Argument(..., metavar="DATASET", help="TUM RGB-D folder, ROS1 .bag, ROS2 bag folder or .mcap file."),
-        run: Optional[Path] = typer.Option(None, "--run", "-r", help="Run folder (features, detections, outputs). \\[default: runs/<dataset name>]"),
+        dataset_path: Optional[Path] = typer.Argument(None, metavar="[DATASET]", help="TUM RGB-D folder, ROS1 .bag, ROS2 bag folder or .mcap file. \\[default: the one RUN records]"),
+        run: Optional[Path] = run_option(),
         backend: Optional[str] = typer.Option(None, "--backend", "-b", help="ml | mm | em (max-likelihood, max-mixtures, expectation-maximisation). \\[default: em]"),
         odometry: Optional[str] = typer.Option(None, "--odometry", help="dataset | noisy-gt:M[:SEED] (the paper's protocol) | a TUM file. \\[default: dataset]"),
         detections: Optional[str] = typer.Option(None, "--detections", help="oracle (DATASET/detections_oracle.jsonl) | a detections file. \\[default: RUN/detections.jsonl, made by extract + segment when missing]"),
@@ -37,6 +38,9 @@ def register(app: typer.Typer) -> None:
         encoder: Optional[str] = typer.Option(None, "--encoder", help="Front-end encoder when RUN has no features (see `extract --help`). \\[default: auto: dino_vits8 where its weights are at hand, else the offline encoder]", rich_help_panel=_FRONT),
         weights: Optional[Path] = typer.Option(None, "--weights", help="Encoder weights file.", rich_help_panel=_FRONT),
         download: Optional[bool] = typer.Option(None, "--download", help="Fetch the official DINO weights if none are local.", rich_help_panel=_FRONT),
+        preset: Optional[str] = typer.Option(None, "--preset", help="Front-end preset of extract and segment: paper | fast. \\[default: paper]", rich_help_panel=_FRONT),
+        every: Optional[int] = typer.Option(None, "--every", help="Every N-th frame is a keyframe. \\[default: 0 = 5 Hz keyframes]", rich_help_panel=_FRONT),
+        overwrite: bool = overwrite_option(),
         seed: Optional[int] = typer.Option(None, "--seed", help="Seed of noisy-gt odometry when the spec has none. \\[default: 0]", rich_help_panel=_RUN),
         map_png: Optional[bool] = typer.Option(None, "--map-png/--no-map-png", help="Write RUN/map.png. \\[default: yes]", rich_help_panel=_RUN),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar.", rich_help_panel=_RUN),
@@ -55,24 +59,28 @@ def register(app: typer.Typer) -> None:
           loss-slam slam rgbd_dataset_freiburg2_pioneer_360 --run runs/pioneer --backend ml
 
           loss-slam slam sim/ --detections oracle --odometry noisy-gt:5:1 --geometric-only --run runs/geo
-        """
-        import dataclasses
 
+          loss-slam slam --run runs/bag   (after `loss-slam extract recording.bag --run runs/bag ...`: no option repeated)
+        """
         from rich.console import Console
 
-        from loss_slam_cli.slam.summary import summary_table
-        from loss_slam_cli.config import override
-        from loss_slam_cli.slam.run import run_slam
+        from loss_slam_cli.pipeline.run_inputs import record_inputs
+        from loss_slam_cli.pipeline.slam_run import run_slam
+        from loss_slam_cli.pipeline.summary import summary_table
 
-        slam_cfg = override(
-            ctx.obj.slam, backend=backend, odometry=odometry, detections=detections, geometric_only=geometric_only,
-            alpha=alpha, beta=beta, search_radius=search_radius, pixel_sigma=pixel_sigma, range_sigma=range_sigma,
-            range_sigma_quadratic=range_sigma_quadratic, focal_length=focal_length, seed=seed, map_png=map_png,
+        flags = {
+            "slam": dict(
+                backend=backend, odometry=odometry, detections=detections, geometric_only=geometric_only, alpha=alpha,
+                beta=beta, search_radius=search_radius, pixel_sigma=pixel_sigma, range_sigma=range_sigma,
+                range_sigma_quadratic=range_sigma_quadratic, focal_length=focal_length, seed=seed, map_png=map_png,
+            ),
+            "extract": dict(encoder=encoder, weights=None if weights is None else str(weights), download=download, preset=preset, every=every),
+            "segment": dict(preset=preset),
+        }
+        layout, path, cfg = settle_run(ctx, dataset_path, run, flags, overwrite)
+        stages = ["slam"] if cfg.slam.detections else ["extract", "segment", "slam"]
+        outcome = run_slam(
+            path, layout.root, cfg, progress=progress, overwrite=overwrite,
+            on_ready=lambda fmt: record_inputs(layout, path, fmt, cfg, stages),
         )
-        extract_cfg = override(
-            ctx.obj.extract, encoder=encoder, weights=None if weights is None else str(weights), download=download
-        )
-        cfg = dataclasses.replace(ctx.obj, dataset=dataset, slam=slam_cfg, extract=extract_cfg)
-        run_dir = run if run is not None else Path("runs") / (dataset_path.stem if dataset_path.is_file() else dataset_path.resolve().name)
-        outcome = run_slam(dataset_path, run_dir, cfg, progress=progress)
         Console().print(summary_table(outcome.report, outcome.paths))

@@ -52,11 +52,12 @@ def register(app: typer.Typer) -> None:
         """
         from loss_slam_cli.config import override
         from loss_slam_cli.encoder.train.run import train_and_save
+        from loss_slam_cli.pipeline.training_images import collect
 
         cfg = override(
             ctx.obj.train, steps=steps, batch_size=batch_size, lr=lr, seed=seed, out_dim=out_dim,
             teacher_temp=teacher_temp, n_local=n_local, global_size=global_size, local_size=local_size,
             embed_dim=embed_dim, depth=depth, num_heads=num_heads, patch_size=patch_size,
         )
-        train_and_save(cfg, list(data), out, init=init, checkpoint=checkpoint, restart=restart,
+        train_and_save(cfg, collect(list(data), cfg.image_side, cfg.max_frames_per_source), out, init=init, checkpoint=checkpoint, restart=restart,
                        threads=threads, progress=not quiet)

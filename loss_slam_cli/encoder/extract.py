@@ -19,9 +19,10 @@ import numpy as np
 from loss_slam_cli import __version__
 from loss_slam_cli.config import DatasetConfig, ExtractConfig
 from loss_slam_cli.encoder.base import Encoder
-from loss_slam_cli.encoder.store import MANIFEST, FeatureStore, FrameFeatures
+from loss_slam_cli.feature_store import MANIFEST, FeatureStore, FrameFeatures
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.frame import Frame
+from loss_slam_cli.progress import StageProgress
 
 MANIFEST_FORMAT = "loss-slam features"
 MANIFEST_VERSION = 1
@@ -129,7 +130,7 @@ def extract_frames(
     stamp_of = dict(zip(manifest["frames"], manifest["timestamps"]))
     done = {i for i in frames if _is_done(store, i, stamp_of[i])}
     computed, started = 0, time.perf_counter()
-    with _ProgressBar(progress, total=len(frames), done=len(done)) as advance:
+    with StageProgress("extract", total=len(frames), unit="keyframes", enabled=progress, done=len(done)) as bar:
         for batch in _batches(frames, cfg.batch_size):
             todo = [i for i in batch if i not in done]
             if not todo:
@@ -151,7 +152,7 @@ def extract_frames(
                     )
                 )
             computed += len(todo)
-            advance(len(todo))
+            bar.advance(len(todo))
     seconds = time.perf_counter() - started
     manifest["complete"] = True
     store.write_manifest(manifest)
@@ -249,41 +250,3 @@ def _encode(encoder: Encoder, images: list[np.ndarray]):
 def _batches(frames: list[int], size: int) -> Iterator[list[int]]:
     for start in range(0, len(frames), size):
         yield frames[start : start + size]
-
-
-class _ProgressBar:
-    """A rich progress bar on stderr (frames, frames/s, ETA); `advance(n)` per encoded batch."""
-
-    def __init__(self, enabled: bool, total: int, done: int):
-        self.enabled, self.total, self.done = enabled, total, done
-        self._progress = None
-
-    def __enter__(self):
-        if not self.enabled:
-            return lambda n: None
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self._progress = Progress(
-            TextColumn("extract"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[rate]}"),
-            TimeRemainingColumn(),
-            console=Console(stderr=True),
-        )
-        self._progress.__enter__()
-        task = self._progress.add_task("extract", total=self.total, completed=self.done, rate="")
-        started, counted = time.perf_counter(), 0
-
-        def advance(n: int) -> None:
-            nonlocal counted
-            counted += n
-            rate = counted / max(time.perf_counter() - started, 1e-9)
-            self._progress.update(task, advance=n, rate=f"{rate:.2f} frames/s")
-
-        return advance
-
-    def __exit__(self, *exc: object) -> None:
-        if self._progress is not None:
-            self._progress.__exit__(*exc)

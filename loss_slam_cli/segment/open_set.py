@@ -14,7 +14,7 @@ import numpy as np
 
 from loss_slam_cli.config import SegmentConfig
 from loss_slam_cli.detections import Detection
-from loss_slam_cli.encoder.store import FrameFeatures
+from loss_slam_cli.feature_store import FrameFeatures
 from loss_slam_cli.errors import InputError
 from loss_slam_cli.segment.cluster import Clustering, cluster_descriptors
 from loss_slam_cli.segment.instances import ComponentCounts, Instance, grabcut_refine, split_components

@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from loss_slam_cli.encoder.store import FrameFeatures
+from loss_slam_cli.feature_store import FrameFeatures
 from loss_slam_cli.segment.resample import resize_nearest
 
 

@@ -19,7 +19,6 @@ import dataclasses
 import hashlib
 import json
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Protocol
@@ -30,9 +29,10 @@ from loss_slam_cli import __version__
 from loss_slam_cli.atomic import write_text_atomic
 from loss_slam_cli.config import DatasetConfig, SegmentConfig
 from loss_slam_cli.detections import Detection, FrameDetections, write_detections
-from loss_slam_cli.encoder.store import FeatureStore
+from loss_slam_cli.feature_store import FeatureStore
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.input_files import sha256_file
+from loss_slam_cli.progress import StageProgress
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.segment.presets import apply_preset
 from loss_slam_cli.segment.resample import resize_nearest
@@ -179,18 +179,6 @@ class _FrameCache:
         write_text_atomic(self.path(index), json.dumps(doc, separators=(",", ":")) + "\n")
 
 
-def _progress(enabled: bool, total: int, label: str):
-    if not enabled:
-        return nullcontext(None)
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    return Progress(
-        TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-        TextColumn("{task.fields[note]}"), console=Console(stderr=True), transient=True,
-    )
-
-
 def _segment_frames(
     report: SegmentReport,
     indices: list[int],
@@ -204,8 +192,7 @@ def _segment_frames(
     """Each frame from the cache when its key matches and its extra outputs exist, else computed and cached.
     `compute` returns the frame's detections and a summary whose "seconds" is its segmentation time."""
     results: dict[int, FrameDetections] = {}
-    with _progress(progress, len(indices), label) as bar:
-        task = bar.add_task(label, total=len(indices), note="") if bar is not None else None
+    with StageProgress(label, total=len(indices), unit="keyframes", enabled=progress) as bar:
         for index in indices:
             key = key_of(index)
             cached = cache.load(index, key)
@@ -220,8 +207,7 @@ def _segment_frames(
             report.dropped_small += int(summary.get("dropped_small", 0))
             report.dropped_border += int(summary.get("dropped_border", 0))
             results[index] = fd
-            if bar is not None:
-                bar.update(task, advance=1, note=f"{len(fd.objects)} objects")
+            bar.advance(1, note=f"{len(fd.objects)} objects")
     frames = [results[i] for i in indices]
     report.frames = len(frames)
     report.objects = sum(len(f.objects) for f in frames)

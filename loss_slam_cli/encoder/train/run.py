@@ -16,7 +16,6 @@ import torch
 
 from loss_slam_cli.config import TrainConfig
 from loss_slam_cli.encoder.train.export import save_model
-from loss_slam_cli.encoder.train.images import collect
 from loss_slam_cli.encoder.train.trainer import DINOTrainer, StepRecord, TrainResult, architecture
 from loss_slam_cli.errors import UsageError
 
@@ -66,7 +65,7 @@ def machine() -> dict[str, Any]:
 
 def train_and_save(
     cfg: TrainConfig,
-    sources: list[str],
+    data: Any,  # pipeline.training_images.TrainingImages: .images (RGB uint8) and .sources (manifest)
     out: Path,
     init: Path | None = None,
     checkpoint: Path | None = None,
@@ -82,7 +81,6 @@ def train_and_save(
     init_ckpt = None
     if init is not None:
         cfg, init_ckpt = config_for_init(cfg, init)
-    data = collect(sources, cfg.image_side, cfg.max_frames_per_source)
     trainer = DINOTrainer(cfg, data.images, init_ckpt)
     ckpt_path = Path(checkpoint) if checkpoint else default_checkpoint(out)
     if restart and ckpt_path.exists():

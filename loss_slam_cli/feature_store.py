@@ -43,10 +43,13 @@ class FrameFeatures:
         return int(self.descriptors.shape[0]), int(self.descriptors.shape[1])
 
 
+FEATURES_DIR = "features"
+
+
 class FeatureStore:
     def __init__(self, run_dir: str | Path):
         self.run_dir = Path(run_dir)
-        self.root = self.run_dir / "features"
+        self.root = self.run_dir / FEATURES_DIR
 
     def frame_path(self, frame_index: int) -> Path:
         return self.root / f"frame_{frame_index:06d}.npz"

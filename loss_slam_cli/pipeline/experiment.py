@@ -26,11 +26,11 @@ import numpy as np
 from loss_slam_cli.config import SlamConfig
 from loss_slam_cli.detections import DetectionsFile
 from loss_slam_cli.errors import UsageError
-from loss_slam_cli.slam.accuracy import ape_rmse
+from loss_slam_cli.pipeline.accuracy import ape_rmse
 from loss_slam_cli.slam.da_quality import association_quality
-from loss_slam_cli.slam.keyframe_loop import run_keyframe_loop
+from loss_slam_cli.pipeline.backend_loop import run_backend
 from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry
-from loss_slam_cli.slam.run import slam_params
+from loss_slam_cli.pipeline.slam_run import slam_params
 from loss_slam_cli.trajectory import Trajectory
 
 VARIANTS = ("odometry", "geometric", "ml", "mm", "em")
@@ -113,7 +113,7 @@ def noise_sweep(
                 run_cfg = dataclasses.replace(
                     cfg, backend=geometric_backend if variant == "geometric" else variant, geometric_only=variant == "geometric"
                 )
-                result = run_keyframe_loop(detections.frames, odometry, slam_params(run_cfg, focal_length), detections.latent_dim)
+                result = run_backend(detections.frames, odometry, slam_params(run_cfg, focal_length), detections.latent_dim)
                 seconds = time.perf_counter() - t0
                 quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations)
                 cells.append(SweepCell(
@@ -121,7 +121,7 @@ def noise_sweep(
                     ape_rmse(groundtruth, result.trajectory, False, t_max_diff),
                     ape_rmse(groundtruth, result.trajectory, True, t_max_diff),
                     seconds,
-                    keyframes_per_second=len(result.keyframe_frames) / seconds,
+                    keyframes_per_second=len(result.keyframe_frame_indices) / seconds,
                     landmarks=len(result.landmarks),
                     da_precision=None if quality is None else quality["precision"],
                     da_recall=None if quality is None else quality["recall"],

@@ -17,19 +17,18 @@ from __future__ import annotations
 import json
 from collections import Counter
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from loss_slam_cli.atomic import write_bytes_atomic, write_text_atomic
-from loss_slam_cli.detections import FrameDetections
-from loss_slam_cli.slam.keyframe_loop import SlamResult
-from loss_slam_cli.trajectory import Trajectory, write_tum
+from loss_slam_cli.atomic import write_bytes_atomic
+from loss_slam_cli.pipeline.layout import RunLayout
+from loss_slam_cli.slam.backend import SlamResult
+from loss_slam_cli.trajectory import Trajectory, format_tum
 
 LANDMARKS_SCHEMA = "loss-slam/landmarks"
 REPORT_SCHEMA = "loss-slam/slam-report"
 VERSION = 1
-TRAJECTORY, ODOMETRY, LANDMARKS, REPORT, MAP_PNG = "trajectory.tum", "odometry.tum", "landmarks.json", "report.json", "map.png"
 ELLIPSE_SCALE = float(np.sqrt(5.991))  # 95 % of a 2-D Gaussian
 
 
@@ -37,10 +36,9 @@ def _r(x: float, nd: int = 6) -> float:
     return round(float(x), nd)
 
 
-def landmarks_document(result: SlamResult, frames: Sequence[FrameDetections], latent_dim: int) -> dict[str, Any]:
+def landmarks_document(result: SlamResult, latent_dim: int) -> dict[str, Any]:
     def seen(k: int) -> dict[str, Any]:
-        fr = frames[result.keyframe_frames[k]]
-        return {"keyframe": k, "frame_index": fr.frame_index, "timestamp": fr.timestamp}
+        return {"keyframe": k, "frame_index": result.keyframe_frame_indices[k], "timestamp": float(result.trajectory.timestamps[k])}
 
     majority: dict[int, Counter] = {}
     for o in result.observations:
@@ -57,7 +55,7 @@ def landmarks_document(result: SlamResult, frames: Sequence[FrameDetections], la
             "observations": lm.observations,
             "first_seen": seen(ks[0]),
             "last_seen": seen(ks[-1]),
-            "frames": [frames[result.keyframe_frames[k]].frame_index for k in lm.frames],
+            "frames": [result.keyframe_frame_indices[k] for k in lm.frames],
         }
         if lm.id in majority:
             item["gt_object_id"] = int(majority[lm.id].most_common(1)[0][0])
@@ -108,27 +106,31 @@ def map_figure_png(result: SlamResult, groundtruth: Trajectory | None = None, dp
 
 
 def write_outputs(
-    run_dir: str | Path,
+    layout: RunLayout,
     result: SlamResult,
-    frames: Sequence[FrameDetections],
     latent_dim: int,
     header: str,
+    report: dict[str, Any],
     groundtruth: Trajectory | None = None,
     map_png: bool = True,
 ) -> dict[str, Path]:
-    """Write the trajectories, the map and (optionally) its PNG; returns their paths (report.json comes last)."""
-    run = Path(run_dir)
-    paths = {"trajectory": run / TRAJECTORY, "odometry": run / ODOMETRY, "landmarks": run / LANDMARKS}
-    write_tum(paths["trajectory"], result.trajectory, header=header)
-    write_tum(paths["odometry"], result.odometry, header=f"{header}\nodometry used by the run, at the same keyframes")
-    write_text_atomic(paths["landmarks"], json.dumps(landmarks_document(result, frames, latent_dim), indent=1) + "\n")
+    """Every output of a slam run as one transaction: each document is rendered in memory first (a failure there
+    writes nothing), the previous report.json goes, the files are written atomically and report.json, which says
+    `complete: true`, comes last: a run folder whose report.json is missing or older than its outputs is not
+    a finished run."""
+    documents: dict[str, tuple[Path, bytes]] = {
+        "trajectory": (layout.trajectory, format_tum(result.trajectory, header=header).encode()),
+        "odometry": (layout.odometry, format_tum(result.odometry, header=f"{header}\nodometry used by the run, at the same keyframes").encode()),
+        "landmarks": (layout.landmarks, (json.dumps(landmarks_document(result, latent_dim), indent=1) + "\n").encode()),
+    }
     if map_png:
-        paths["map"] = run / MAP_PNG
-        write_bytes_atomic(paths["map"], map_figure_png(result, groundtruth))
-    return paths
-
-
-def write_report(run_dir: str | Path, report: dict[str, Any]) -> Path:
-    path = Path(run_dir) / REPORT
-    write_text_atomic(path, json.dumps({"schema": REPORT_SCHEMA, "version": VERSION, **report}, indent=2) + "\n")
-    return path
+        documents["map"] = (layout.map_png, map_figure_png(result, groundtruth))
+    body = {"schema": REPORT_SCHEMA, "version": VERSION, "complete": True, **report}
+    report_bytes = (json.dumps(body, indent=2) + "\n").encode()
+    layout.report.unlink(missing_ok=True)
+    if not map_png:
+        layout.map_png.unlink(missing_ok=True)  # not this run's
+    for path, data in documents.values():
+        write_bytes_atomic(path, data)
+    write_bytes_atomic(layout.report, report_bytes)
+    return {name: path for name, (path, _) in documents.items()} | {"report": layout.report}

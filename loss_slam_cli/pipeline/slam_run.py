@@ -1,0 +1,211 @@
+"""`loss-slam slam` over a dataset and a run folder: detections (made or given) + odometry -> back end -> RUN/.
+
+The dataset is opened once; everything that can fail is checked before the long work (preflight.py).
+Detections (`--detections`):
+- "" (default): RUN/detections.jsonl, made by the front end (extract + segment, resumable) where missing;
+- "oracle": DATASET/detections_oracle.jsonl (beside the bag for bags), written by `loss-slam sim`;
+- a path: any detections file (e.g. the closed-set baseline's).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from loss_slam_cli import __version__
+from loss_slam_cli.config import Config, SlamConfig
+from loss_slam_cli.detections import DetectionsFile, read_detections
+from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.pipeline import preflight
+from loss_slam_cli.pipeline.accuracy import ape_summary
+from loss_slam_cli.pipeline.backend_loop import run_backend
+from loss_slam_cli.pipeline.front_end import run_front_end
+from loss_slam_cli.pipeline.layout import RunLayout
+from loss_slam_cli.pipeline.outputs import write_outputs
+from loss_slam_cli.pipeline.report import build_report
+from loss_slam_cli.progress import StageProgress
+from loss_slam_cli.slam.association import GateParams
+from loss_slam_cli.slam.backend import KeyframeEstimate, SlamParams, SlamResult
+from loss_slam_cli.slam.noise_model import MeasurementNoise
+from loss_slam_cli.slam.odometry_source import KeyframeOdometry, keyframe_odometry, parse_odometry_spec
+from loss_slam_cli.trajectory import Trajectory
+
+ORACLE_FILE = "detections_oracle.jsonl"
+
+
+@dataclass
+class SlamRun:
+    result: SlamResult
+    report: dict[str, Any]
+    paths: dict[str, Path]
+    dataset_format: str = ""
+
+
+def slam_params(cfg: SlamConfig, focal_length: float) -> SlamParams:
+    """The back end's parameters from the [slam] section."""
+    return SlamParams(
+        backend=cfg.backend,
+        gates=GateParams(cfg.alpha, cfg.beta, cfg.search_radius, cfg.geometric_only),
+        noise=MeasurementNoise.from_pixels(cfg.pixel_sigma, focal_length, cfg.range_sigma, cfg.range_sigma_quadratic),
+        prior_sigma=cfg.prior_sigma,
+        relinearize_threshold=cfg.relinearize_threshold,
+        relinearize_skip=cfg.relinearize_skip,
+        grid_refresh_every=cfg.grid_refresh_every,
+    )
+
+
+def focal_length(cfg: SlamConfig, detections: DetectionsFile, K: np.ndarray | None) -> float:
+    """[slam] focal_length if set, else the detections header's intrinsics, else the dataset's K."""
+    if cfg.focal_length > 0:
+        return float(cfg.focal_length)
+    intr = detections.header.get("intrinsics")
+    if intr:
+        return float(np.mean(intr[:2]))
+    if K is not None:
+        return float(np.mean([K[0, 0], K[1, 1]]))
+    raise UsageError("no focal length: set --focal-length ([slam] focal_length): the detections header and the dataset give none")
+
+
+def oracle_path(dataset_path: Path) -> Path:
+    """A TUM sim folder holds the oracle file; a bag (file or ROS2 folder) written by the sim sits beside it."""
+    is_bag = dataset_path.is_file() or (dataset_path / "metadata.yaml").is_file()
+    return (dataset_path.parent if is_bag else dataset_path) / ORACLE_FILE
+
+
+def given_detections(dataset_path: Path, spec: str) -> tuple[Path, str] | None:
+    """The detections file named by --detections, or None when the front end makes them."""
+    if spec == "oracle":
+        path = oracle_path(dataset_path)
+        if path.is_file():
+            return path, "oracle"
+        raise InputError(dataset_path, f"no {ORACLE_FILE} here (oracle detections are written by `loss-slam sim`)")
+    if spec:
+        if not Path(spec).is_file():
+            raise InputError(spec, "no such detections file (--detections, [slam] detections)")
+        return Path(spec), "file"
+    return None
+
+
+def check_back_end_options(cfg: SlamConfig) -> None:
+    """Back-end options, checked before the front end (the focal length is known only later)."""
+    slam_params(cfg, 1.0)
+    parse_odometry_spec(cfg.odometry, cfg.seed)
+
+
+@dataclass
+class PreparedRun:
+    """What the back end needs from the dataset, read with the dataset opened once."""
+
+    detections: DetectionsFile
+    detections_path: Path
+    detections_source: str
+    groundtruth: Trajectory | None
+    odometry: KeyframeOdometry | None  # None when not asked for (the noise sweep makes its own)
+    focal_length: float
+    dataset_format: str
+    seconds: dict[str, float]
+
+
+def prepare_run(
+    dataset_path: Path, layout: RunLayout, cfg: Config, progress: bool = True, with_odometry: bool = True,
+    overwrite: bool = False, on_ready: Callable[[str], None] | None = None, require_groundtruth: str = "",
+) -> PreparedRun:
+    """Open the dataset once, check what can be checked, run the front end where needed, read the detections
+    and the odometry at their stamps. `on_ready(dataset_format)` runs after the checks, before any long work;
+    `require_groundtruth` names what needs ground truth, if anything does."""
+    from loss_slam_cli.datasets import open_sequence
+
+    t0 = time.perf_counter()
+    check_back_end_options(cfg.slam)
+    given = given_detections(dataset_path, cfg.slam.detections)
+    preflight.check_writable(layout.root)
+    with open_sequence(dataset_path, cfg.dataset) as sequence:
+        if with_odometry:
+            preflight.check_odometry(cfg, sequence, str(dataset_path))
+        if require_groundtruth and sequence.groundtruth is None:
+            raise InputError(dataset_path, f"no ground truth: {require_groundtruth}")
+        if given is None:
+            preflight.check_intrinsics(sequence, str(dataset_path))
+        dataset_format = str(getattr(sequence, "format", "") or cfg.dataset.format)
+        if on_ready is not None:
+            on_ready(dataset_format)
+        if given is None:
+            det_path, det_source = run_front_end(layout, sequence, cfg, progress, overwrite), "front end (RUN/detections.jsonl)"
+        else:
+            det_path, det_source = given
+        t1 = time.perf_counter()
+        detections = read_detections(det_path)
+        if not detections.frames:
+            raise InputError(det_path, "no frames in the detections file")
+        odometry = _odometry(cfg, sequence, detections, str(dataset_path)) if with_odometry else None
+        f = focal_length(cfg.slam, detections, sequence.K)
+        groundtruth = sequence.groundtruth
+    seconds = {"front_end" if given is None else "load_dataset": t1 - t0, "load_detections_and_odometry": time.perf_counter() - t1}
+    return PreparedRun(detections, det_path, det_source, groundtruth, odometry, f, dataset_format, seconds)
+
+
+def run_slam(
+    dataset_path: str | Path,
+    run_dir: str | Path,
+    cfg: Config,
+    progress: bool = True,
+    on_keyframe: Callable[[KeyframeEstimate], None] | None = None,
+    overwrite: bool = False,
+    on_ready: Callable[[str], None] | None = None,
+) -> SlamRun:
+    """Everything `loss-slam slam` does; `on_keyframe` sees each keyframe's estimate as it is made."""
+    dataset_path, layout = Path(dataset_path), RunLayout(Path(run_dir))
+    prep = prepare_run(dataset_path, layout, cfg, progress, overwrite=overwrite, on_ready=on_ready)
+    detections, odometry, groundtruth = prep.detections, prep.odometry, prep.groundtruth
+    params = slam_params(cfg.slam, prep.focal_length)
+    t2 = time.perf_counter()
+    result = _back_end(detections, odometry, params, progress, on_keyframe)
+    t3 = time.perf_counter()
+    stages = dict(prep.seconds, **{f"loop.{k}": v for k, v in result.stage_seconds.items()})
+    report = build_report(
+        result, odometry, cfg.slam, params, dataset_path, layout.root, prep.detections_path, prep.detections_source,
+        detections, stages, t3 - t2,
+    )
+    if groundtruth is not None:
+        report["ape_vs_groundtruth"] = {
+            "estimate": ape_summary(groundtruth, result.trajectory, cfg.eval.t_max_diff),
+            "odometry": ape_summary(groundtruth, result.odometry, cfg.eval.t_max_diff),
+        }
+    header = (
+        f"loss-slam {__version__} slam: backend {params.backend}{' geometric-only' if params.gates.geometric_only else ''}, "
+        f"odometry {odometry.label}, detections {prep.detections_path}\nT_world_cam of the camera optical frame, t tx ty tz qx qy qz qw"
+    )
+    paths = write_outputs(layout, result, detections.latent_dim, header, report, groundtruth, cfg.slam.map_png)
+    return SlamRun(result, report, paths, prep.dataset_format)
+
+
+def _odometry(cfg: Config, sequence, detections: DetectionsFile, dataset_name: str) -> KeyframeOdometry:
+    stamps = np.array([f.timestamp for f in detections.frames])
+    return keyframe_odometry(
+        parse_odometry_spec(cfg.slam.odometry, cfg.slam.seed), stamps, dataset_odometry=sequence.odometry,
+        groundtruth=sequence.groundtruth, sigma_rotation=cfg.slam.odometry_sigma_rotation,
+        sigma_translation=cfg.slam.odometry_sigma_translation, noisy_gt_base_std=cfg.slam.noisy_gt_base_std,
+        max_gap=cfg.slam.odometry_max_gap, dataset_name=dataset_name,
+    )
+
+
+def _back_end(
+    detections: DetectionsFile,
+    odometry: KeyframeOdometry,
+    params: SlamParams,
+    progress: bool,
+    on_keyframe: Callable[[KeyframeEstimate], None] | None,
+) -> SlamResult:
+    label = f"slam {params.backend.upper()}{' geometric-only' if params.gates.geometric_only else ''}"
+    with StageProgress(label, total=len(detections.frames), unit="keyframes", enabled=progress) as bar:
+
+        def tick(done: int, estimate: KeyframeEstimate | None) -> None:
+            if estimate is not None and on_keyframe is not None:
+                on_keyframe(estimate)
+            bar.advance(done - bar.done, note=f"{estimate.landmarks} landmarks" if estimate else bar.note)
+
+        return run_backend(detections.frames, odometry, params, detections.latent_dim, tick)

@@ -1,0 +1,300 @@
+"""The incremental back end: one keyframe in, that keyframe's estimate and association decisions out.
+
+    backend = Backend(params, latent_dim=384)
+    for stamp, T_odom_cam, detections in my_keyframes():      # e.g. from a ROS node, at ~5 Hz
+        estimate = backend.add_keyframe(stamp, T_odom_cam, detections)
+        publish(estimate.pose, estimate.decisions)
+    result = backend.finish()                                  # trajectory, landmarks, observations
+
+Per keyframe:
+1. X(i) with a prior (first keyframe) or a between-factor from the previous keyframe's odometry pose,
+   initialised at the last estimate composed with the odometry step (the predicted pose). The step's
+   noise is the per-keyframe odometry sigma times sqrt(steps), steps = the gap in nominal keyframe periods;
+2. gate every detection against the map (association.py) from the predicted pose and the joint marginal
+   of the last pose and the candidates, propagated through the odometry step;
+3. no hypothesis -> a new landmark L(j) at the detection's world point and a plain bearing-range factor;
+   one hypothesis, or the ML back end -> a plain factor to the best one; several hypotheses with MM or EM
+   -> one max-mixture or EM factor over them (factors.py);
+4. one iSAM2 update with this keyframe's new factors and values only, then the new pose estimate.
+The detection's latent is folded into its best landmark's running mean. `finish()` re-assigns mixture
+observations to their best component at the final estimate (for the map's bookkeeping and DA quality).
+
+The back end knows nothing of files, datasets or progress: `pipeline/` runs it over a recording.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import gtsam
+import numpy as np
+
+from loss_slam_cli.detections import Detection
+from loss_slam_cli.errors import UsageError
+from loss_slam_cli.slam.association import GateCounts, GateParams, exclusive_assignment, gate_frame
+from loss_slam_cli.slam.factors import MixtureComponents, bearing_range_factor, em_factor, max_mixture_factor
+from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key, pose_key
+from loss_slam_cli.slam.landmark_map import LandmarkMap
+from loss_slam_cli.slam.noise_model import MeasurementNoise, odometry_model, prior_model
+from loss_slam_cli.trajectory import Trajectory
+
+BACKENDS = ("ml", "mm", "em")
+STAGES = ("odometry", "association", "isam2_update", "map_refresh")
+
+
+@dataclass(frozen=True)
+class SlamParams:
+    backend: str
+    gates: GateParams
+    noise: MeasurementNoise
+    prior_sigma: float = 1e-4
+    relinearize_threshold: float = 0.01
+    relinearize_skip: int = 1
+    grid_refresh_every: int = 20
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise UsageError(f"--backend ([slam] backend) {self.backend!r}: choose one of {', '.join(BACKENDS)}")
+        if not 0.0 < self.gates.beta < 1.0:
+            raise UsageError(f"--beta ([slam] beta) must be in (0, 1), got {self.gates.beta}")
+        if not -1.0 <= self.gates.alpha < 1.0:
+            raise UsageError(f"--alpha ([slam] alpha) must be in [-1, 1), got {self.gates.alpha}")
+        if not self.gates.search_radius > 0:
+            raise UsageError(f"--search-radius ([slam] search_radius) must be positive, got {self.gates.search_radius}")
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Odometry noise of one nominal keyframe step; a gap of n periods gets sqrt(n) times these sigmas."""
+
+    sigma_rotation: float  # rad
+    sigma_translation: float  # m
+    keyframe_period: float = 0.2  # s, the nominal time between keyframes (5 Hz)
+
+
+@dataclass
+class Observation:
+    """One detection and where it went."""
+
+    keyframe: int  # pose index
+    frame_index: int  # the detections file's frame_index
+    detection: int  # index within the frame
+    gt_object_id: int | None
+    landmark: int  # assigned landmark (final)
+    kind: str  # new | single | mixture
+    hypotheses: list[int] = field(default_factory=list)  # landmark ids of the mixture components
+    components: MixtureComponents | None = None
+
+
+@dataclass(frozen=True)
+class KeyframeEstimate:
+    """What `add_keyframe` returns: this keyframe's pose after the iSAM2 update and its decisions."""
+
+    keyframe: int  # pose index
+    pose: np.ndarray  # 4x4 T_world_cam
+    decisions: list[Observation]  # one per detection, in order (mixture landmarks: the best so far)
+    landmarks: int  # map size after this keyframe
+
+
+@dataclass
+class LandmarkEstimate:
+    id: int
+    position: np.ndarray
+    covariance: np.ndarray
+    latent: np.ndarray
+    observations: int
+    frames: list[int]  # keyframe (pose) indices that observed it, by the final assignment
+    created_at: int  # keyframe index
+
+
+@dataclass
+class SlamResult:
+    backend: str
+    trajectory: Trajectory  # keyframes, estimated
+    odometry: Trajectory  # keyframes, the odometry used
+    keyframe_frame_indices: list[int]  # the detections file's frame_index of each keyframe
+    landmarks: list[LandmarkEstimate]
+    observations: list[Observation]
+    gate_counts: GateCounts
+    stage_seconds: dict[str, float]
+    keyframe_seconds: np.ndarray  # wall time of each keyframe
+    keyframe_cpu_seconds: np.ndarray  # CPU time of this process for each keyframe (robust on a busy machine)
+    n_factors: int
+    skipped_keyframes: list[int] = field(default_factory=list)  # set by the caller: frames it did not add
+
+    def association_counts(self) -> dict[str, int]:
+        kinds = [o.kind for o in self.observations]
+        return {
+            "detections": len(kinds),
+            "new_landmark": kinds.count("new"),
+            "single_hypothesis": kinds.count("single"),
+            "mixture": kinds.count("mixture"),
+            **self.gate_counts.as_dict(),
+        }
+
+
+class Backend:
+    """iSAM2 over keyframes with unknown data association (ML | MM | EM); see the module docstring."""
+
+    def __init__(self, params: SlamParams, latent_dim: int, odometry_noise: OdometryNoise):
+        self.params = params
+        self.odometry_noise = odometry_noise
+        self._map = LandmarkMap(latent_dim, params.gates.search_radius)
+        self._graph = IncrementalGraph(params.relinearize_threshold, params.relinearize_skip, self._describe)
+        self._counts = GateCounts()
+        self._observations: list[Observation] = []
+        self._stamps: list[float] = []
+        self._frame_indices: list[int] = []
+        self._odometry: list[np.ndarray] = []
+        self._stage = dict.fromkeys(STAGES, 0.0)
+        self._wall: list[float] = []
+        self._cpu: list[float] = []
+        self._pose: gtsam.Pose3 | None = None  # estimate of the last keyframe
+        self._prior = prior_model(params.prior_sigma)
+        self._mixture = {"mm": max_mixture_factor, "em": em_factor}.get(params.backend)
+
+    def __len__(self) -> int:
+        return len(self._stamps)
+
+    @property
+    def landmark_count(self) -> int:
+        return len(self._map)
+
+    def _describe(self, kind: str, index: int) -> str:
+        if kind == "x" and index < len(self._stamps):
+            return f"pose {index} (keyframe t={self._stamps[index]:.3f})"
+        if kind == "l" and index < len(self._map):
+            rec = self._map.records[index]
+            return f"landmark {index} (first seen at keyframe {rec.first_seen}, t={self._stamps[rec.first_seen]:.3f})"
+        return f"{'pose' if kind == 'x' else 'landmark'} {index}"
+
+    def add_keyframe(
+        self, stamp: float, odometry_pose: np.ndarray, detections: Sequence[Detection], frame_index: int | None = None
+    ) -> KeyframeEstimate:
+        """Add one keyframe: its stamp (s), its odometry pose T_odom_cam (4x4; only steps between keyframes
+        are used), its detections; `frame_index` labels it in outputs (default: the keyframe's number)."""
+        if self._stamps and not stamp > self._stamps[-1]:
+            raise UsageError(f"keyframe stamps must increase: {stamp!r} after {self._stamps[-1]!r}")
+        t_start, c_start = time.perf_counter(), time.process_time()
+        i = len(self._stamps)
+        T = np.asarray(odometry_pose, dtype=float)
+        xk = pose_key(i)
+        delta = sigmas = None
+        if i == 0:
+            pose = gtsam.Pose3(T)
+            self._graph.add_factor(gtsam.PriorFactorPose3(xk, pose, self._prior))
+        else:
+            delta = gtsam.Pose3(np.linalg.solve(self._odometry[-1], T))
+            sigmas = self._step_sigmas(stamp - self._stamps[-1])
+            self._graph.add_factor(gtsam.BetweenFactorPose3(pose_key(i - 1), xk, delta, odometry_model(sigmas[0], sigmas[3])))
+            pose = self._pose.compose(delta)  # type: ignore[union-attr]
+        self._graph.add_value(xk, pose)
+        self._stamps.append(float(stamp))
+        self._frame_indices.append(i if frame_index is None else int(frame_index))
+        self._odometry.append(T)
+        t_odo = time.perf_counter()
+        self._stage["odometry"] += t_odo - t_start
+
+        decisions = self._associate(i, pose, delta, sigmas, list(detections))
+        t_assoc = time.perf_counter()
+        self._stage["association"] += t_assoc - t_odo
+        self._graph.update()
+        self._pose = self._graph.pose(i)
+        t_upd = time.perf_counter()
+        self._stage["isam2_update"] += t_upd - t_assoc
+        every = self.params.grid_refresh_every
+        if every > 0 and (i + 1) % every == 0:
+            for j in range(len(self._map)):
+                self._map.grid.set(j, self._graph.point(j))
+        t_end = time.perf_counter()
+        self._stage["map_refresh"] += t_end - t_upd
+        self._wall.append(t_end - t_start)
+        self._cpu.append(time.process_time() - c_start)
+        return KeyframeEstimate(i, self._pose.matrix(), decisions, len(self._map))
+
+    def _step_sigmas(self, dt: float) -> np.ndarray:
+        noise = self.odometry_noise
+        steps = max(1, round(dt / noise.keyframe_period)) if noise.keyframe_period > 0 else 1
+        return np.repeat([noise.sigma_rotation, noise.sigma_translation], 3) * math.sqrt(steps)
+
+    def _associate(
+        self, i: int, pose: gtsam.Pose3, delta: gtsam.Pose3 | None, sigmas: np.ndarray | None, dets: list[Detection]
+    ) -> list[Observation]:
+        if not dets:
+            return []
+        params, graph, lmap = self.params, self._graph, self._map
+        if i > 0 and len(lmap):
+            hyps = gate_frame(graph, i - 1, delta, np.diag(sigmas**2), pose, dets, lmap, params.gates, params.noise, self._counts)
+        else:
+            hyps = [[] for _ in dets]
+        primary, remaining = exclusive_assignment(hyps, self._counts)
+        xk, frame_index = pose_key(i), self._frame_indices[i]
+        decisions = []
+        for d, det in enumerate(dets):
+            best = primary[d]
+            if best is None:
+                position = np.asarray(pose.transformFrom(np.asarray(det.point, dtype=float)))
+                j = lmap.create(det.latent, position, i)
+                graph.add_value(landmark_key(j), position)
+                graph.add_factor(bearing_range_factor(xk, landmark_key(j), det.bearing, det.range, params.noise))
+                decisions.append(Observation(i, frame_index, d, det.gt_object_id, j, "new"))
+                continue
+            lmap.observe(best, det.latent)
+            hyp = remaining[d]
+            if self._mixture is None or len(hyp) == 1:
+                graph.add_factor(bearing_range_factor(xk, landmark_key(best), det.bearing, det.range, params.noise))
+                decisions.append(Observation(i, frame_index, d, det.gt_object_id, best, "single"))
+            else:
+                ids = [h.landmark for h in hyp]
+                comps = MixtureComponents(xk, [landmark_key(j) for j in ids], det.bearing, det.range, params.noise, [h.weight for h in hyp])
+                graph.add_factor(self._mixture(comps))
+                decisions.append(Observation(i, frame_index, d, det.gt_object_id, best, "mixture", ids, comps))
+        self._observations.extend(decisions)
+        return decisions
+
+    def finish(self) -> SlamResult:
+        """The final estimate of every keyframe and landmark (the back end may be fed further afterwards)."""
+        if not self._stamps:
+            raise UsageError("no keyframe was added: nothing to optimise")
+        t0 = time.perf_counter()
+        graph, lmap, observations = self._graph, self._map, self._observations
+        estimate = graph.estimate()
+        poses = np.stack([estimate.atPose3(pose_key(i)).matrix() for i in range(len(self._stamps))])
+        for obs in observations:
+            if obs.components is not None:
+                obs.landmark = obs.hypotheses[int(np.argmin(obs.components.costs_at(estimate)))]
+        frames_of: list[list[int]] = [[] for _ in range(len(lmap))]
+        for obs in observations:
+            if not frames_of[obs.landmark] or frames_of[obs.landmark][-1] != obs.keyframe:
+                frames_of[obs.landmark].append(obs.keyframe)
+        n_obs = np.bincount([o.landmark for o in observations], minlength=len(lmap))
+        landmarks = [
+            LandmarkEstimate(
+                id=rec.id,
+                position=np.asarray(estimate.atPoint3(landmark_key(rec.id)), dtype=float),
+                covariance=graph.marginal_covariance(landmark_key(rec.id)),
+                latent=lmap.latent(rec.id),
+                observations=int(n_obs[rec.id]),
+                frames=frames_of[rec.id],
+                created_at=rec.first_seen,
+            )
+            for rec in lmap.records
+        ]
+        stage = dict(self._stage, final_estimate=time.perf_counter() - t0)
+        stamps = np.array(self._stamps)
+        return SlamResult(
+            backend=self.params.backend,
+            trajectory=Trajectory.from_poses(stamps, poses),
+            odometry=Trajectory.from_poses(stamps, np.stack(self._odometry)),
+            keyframe_frame_indices=list(self._frame_indices),
+            landmarks=landmarks,
+            observations=list(observations),
+            gate_counts=self._counts,
+            stage_seconds=stage,
+            keyframe_seconds=np.asarray(self._wall),
+            keyframe_cpu_seconds=np.asarray(self._cpu),
+            n_factors=graph.n_factors,
+        )
