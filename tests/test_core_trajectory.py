@@ -29,7 +29,7 @@ def test_tum_roundtrip_keeps_values(tmp_path):
 
 
 def test_tum_written_file_is_read_by_evo(tmp_path):
-    evo_io = pytest.importorskip("evo.tools.file_interface")
+    from evo.tools import file_interface as evo_io
     traj = random_trajectory()
     path = tmp_path / "t.tum"
     write_tum(path, traj)

@@ -10,7 +10,7 @@ from loss_slam_cli.errors import InputError
 from loss_slam_cli.evaluate import associate_trajectories, nearest_time_matches
 from loss_slam_cli.trajectory import Trajectory
 
-sync = pytest.importorskip("evo.core.sync")
+from evo.core import sync
 
 
 def _evo_pairs(query, target, max_diff, offset):

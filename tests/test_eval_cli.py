@@ -209,7 +209,7 @@ def test_process_exit_code_and_output(pair):
 
 def _tiny_tum_folder(folder, gt_path):
     """A TUM RGB-D folder with two 8x6 frames and the ground truth of `pair`."""
-    cv2 = pytest.importorskip("cv2")
+    import cv2
     (folder / "rgb").mkdir(parents=True)
     (folder / "depth").mkdir()
     stamps = [float(line.split()[0]) for line in gt_path.read_text().splitlines()[:2] if not line.startswith("#")]
@@ -225,9 +225,6 @@ def _tiny_tum_folder(folder, gt_path):
 
 
 def test_ground_truth_from_a_dataset_folder(pair, tmp_path, capsys):
-    datasets = pytest.importorskip("loss_slam_cli.datasets")
-    if not hasattr(datasets, "open_sequence"):
-        pytest.skip("no dataset readers in this version")
     gt, est = pair
     folder = tmp_path / "rgbd_dataset_freiburg1_tiny"
     _tiny_tum_folder(folder, gt)

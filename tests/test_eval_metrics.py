@@ -19,9 +19,8 @@ from loss_slam_cli.evaluate import (
 )
 from loss_slam_cli.evaluate.metrics import parse_delta_unit, parse_pose_relation, rotation_angles
 
-geometry = pytest.importorskip("evo.core.geometry")
-filters = pytest.importorskip("evo.core.filters")
-evo_metrics = pytest.importorskip("evo.core.metrics")
+from evo.core import filters, geometry
+from evo.core import metrics as evo_metrics
 
 
 @pytest.mark.parametrize("with_scale", [False, True])

@@ -12,7 +12,7 @@ from eval_helpers import assert_close, assert_stats_equal, evo_result, scenarios
 from loss_slam_cli.evaluate import EvalOptions, PoseRelation, evaluate
 from loss_slam_cli.trajectory import read_tum
 
-pytest.importorskip("evo")
+import evo  # noqa: F401  (a test dependency: missing evo fails, never skips)
 
 SCENARIOS = {s.name: s for s in scenarios()}
 

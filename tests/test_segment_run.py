@@ -135,7 +135,7 @@ def cli(*args):
 
 
 def test_segment_command_on_a_tum_folder(tmp_path, frames):
-    write = pytest.importorskip("loss_slam_cli.datasets.write")
+    from loss_slam_cli.datasets import write
     from loss_slam_cli.datasets import open_sequence
 
     dataset = tmp_path / "tum"

@@ -9,7 +9,7 @@ from loss_slam_cli.segment.open_set import segment_frame
 from loss_slam_cli.segment.oracle_features import oracle_features
 from loss_slam_cli.segment.resample import resize_nearest
 
-sim = pytest.importorskip("loss_slam_cli.sim.render")
+import loss_slam_cli.sim.render as sim
 from loss_slam_cli.sim.path import loop_trajectory  # noqa: E402
 from loss_slam_cli.sim.world import make_world  # noqa: E402
 

@@ -17,7 +17,6 @@ from loss_slam_cli.sim.noisy_odometry import add_odometry_noise
 from loss_slam_cli.trajectory import read_tum
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "sim_room"
-pytestmark = pytest.mark.skipif(not (SAMPLE / "objects.json").is_file(), reason="sample_data/sim_room not present")
 
 
 def sample_config() -> SimConfig:

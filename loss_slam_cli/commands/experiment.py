@@ -52,6 +52,7 @@ def noise_sweep(
     from loss_slam_cli.errors import UsageError
     from loss_slam_cli.pipeline.experiment import noise_sweep as sweep, parse_multipliers, summarise, sweep_markdown
     from loss_slam_cli.pipeline.layout import RunLayout
+    from loss_slam_cli.progress import StageProgress
     from loss_slam_cli.pipeline.slam_run import prepare_run
 
     ms = parse_multipliers(multipliers)
@@ -66,23 +67,16 @@ def noise_sweep(
     det_path, det_source = prep.detections_path, prep.detections_source
     total = len(ms) * seeds * len(chosen)
     console = Console()
-    if progress:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    with StageProgress("noise sweep", total=total, unit="runs", enabled=progress) as bar:
+        started = [0]
 
-        with Progress(TextColumn("[bold]noise sweep[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
-                      TimeElapsedColumn(), console=console) as bar:
-            task = bar.add_task("", total=total)
-            started = [0]
+        def tick(label: str) -> None:  # called as each run starts: the runs before it are done
+            bar.advance(started[0] - bar.done, note=label)
+            started[0] += 1
 
-            def tick(label: str) -> None:  # called as each run starts
-                bar.update(task, description=label, completed=started[0])
-                started[0] += 1
-
-            cells = sweep(dets, groundtruth, cfg.slam, f, ms, list(range(seeds)), chosen, geometric_backend,
-                          cfg.eval.t_max_diff, progress=tick)
-            bar.update(task, description="done", completed=total)
-    else:
-        cells = sweep(dets, groundtruth, cfg.slam, f, ms, list(range(seeds)), chosen, geometric_backend, cfg.eval.t_max_diff)
+        cells = sweep(dets, groundtruth, cfg.slam, f, ms, list(range(seeds)), chosen, geometric_backend,
+                      cfg.eval.t_max_diff, progress=tick)
+        bar.advance(total - bar.done, note="done")
     summary = summarise(cells)
     meta = {
         "dataset": str(dataset_path),

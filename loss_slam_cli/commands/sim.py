@@ -45,26 +45,26 @@ def register(app: typer.Typer) -> None:
           loss-slam sim worlds/s1_bag --seed 1 --format rosbag2 --frames 300 --width 640 --height 480
         """
         from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+        from contextlib import ExitStack
+
         from rich.table import Table
 
         from loss_slam_cli.config import override
+        from loss_slam_cli.progress import StageProgress
         from loss_slam_cli.sim.generate import check_options, generate
 
         cfg = override(ctx.obj.sim, seed=seed, frames=frames, loops=loops, width=width, height=height,
                        objects=objects, format=fmt, odom_noise=odom_noise, image_noise=image_noise,
                        max_range=max_range, camera_height=camera_height)
         check_options(cfg)
-        console = Console(stderr=True)
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                      console=console, transient=True) as bar:
-            tasks: dict[str, int] = {}
+        bars: dict[str, StageProgress] = {}
+        with ExitStack() as stack:
 
             def progress(stage: str, done: int, total: int) -> None:
-                if stage not in tasks:
-                    label = "rendering" if stage == "render" else "oracle detections"
-                    tasks[stage] = bar.add_task(label, total=total)
-                bar.update(tasks[stage], completed=done, total=total)
+                if stage not in bars:
+                    label = "sim: rendering" if stage == "render" else "sim: oracle detections"
+                    bars[stage] = stack.enter_context(StageProgress(label, total=total, unit="frames"))
+                bars[stage].advance(done - bars[stage].done)
 
             result = generate(out, cfg, force=force, progress=progress)
         table = Table(title=f"sim world seed {cfg.seed}", show_header=False)

@@ -5,7 +5,7 @@ The first stage that writes a run records them; a later stage given only the run
 repeat no option. Precedence: defaults < the run's record < the --config file < command-line flags. A setting
 given now (file or flag) that contradicts the record of the dataset or of a finished extract (whose features
 the run caches and cannot mix) is a one-line error naming the flag and the config key, or, with --overwrite,
-a fresh run: the cached outputs are removed and the new settings recorded. [segment] and [slam] settings are
+a fresh run: the cached outputs are removed and the new settings recorded over the old ones. [segment] and [slam] settings are
 remembered too but may change (segment's cache is keyed by its parameters, the back end reruns every time);
 the closed-set options are not carried over (they name one run's external file).
 """
@@ -112,8 +112,7 @@ def settle_inputs(
             + "; pass --overwrite for a fresh run, or another --run"
         )
     if conflicts:
-        clear_front_end(layout)
-        return dataset_path or stored.dataset_path, _apply(file_config, given)
+        clear_front_end(layout)  # a fresh run, still with the recorded settings that nothing contradicts
     kept = [s for s in RECORDED_SECTIONS if s in stored.stages or s == "slam"]
     base = dataclasses.replace(file_config, **{s: _carried(stored.config, file_config, s) for s in kept})
     if given["dataset"].get("format", "auto") == "auto" and base.dataset.format == "auto":

@@ -120,16 +120,13 @@ def train_and_save(
 def _run_with_progress(trainer: DINOTrainer, ckpt_path: Path, progress: bool) -> TrainResult:
     if not progress:
         return trainer.run(ckpt_path)
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from loss_slam_cli.progress import StageProgress
 
-    columns = (TextColumn("[bold]DINO"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[stats]}"),
-               TimeElapsedColumn(), TimeRemainingColumn())
-    with Progress(*columns, transient=False) as bar:
-        task = bar.add_task("train", total=trainer.cfg.steps, completed=0, stats="")
+    with StageProgress("train DINO", total=trainer.cfg.steps, unit="steps") as bar:
 
         def on_step(r: StepRecord) -> None:
-            bar.update(task, completed=r.step + 1,
-                       stats=f"loss {r.loss:.3f}  ln K {r.ln_k:.2f}  H(teacher) {r.teacher_entropy:.2f}"
+            bar.advance(r.step + 1 - bar.done,
+                        note=f"loss {r.loss:.3f}  ln K {r.ln_k:.2f}  H(teacher) {r.teacher_entropy:.2f}"
                              f"  I {r.batch_entropy - r.teacher_entropy:.2f}  lr {r.lr:.1e}")
 
         return trainer.run(ckpt_path, on_step=on_step)
