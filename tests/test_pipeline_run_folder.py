@@ -154,3 +154,15 @@ def test_the_incremental_backend_fed_keyframe_by_keyframe_equals_the_batch_run(w
     assert np.allclose(poses[-1], live.trajectory.poses()[-1], atol=1e-6)
     with pytest.raises(Exception, match="stamps must increase"):
         backend.add_keyframe(stamps[0], odometry.poses[0], [])
+
+
+def test_the_documented_live_example_runs(world):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "live_backend.py"
+    r = subprocess.run([sys.executable, str(example), str(world)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 11 and lines[-1].startswith("10 keyframes") and "landmarks" in lines[-1]
