@@ -31,7 +31,19 @@ def _metric_label(metric: MetricResult) -> str:
     return f"{metric.metric} {metric.pose_relation.value.replace('_', ' ')}{unit}"
 
 
-def _draw_top_view(ax, reference: Trajectory, result: EvaluationResult, axes: tuple[int, int], fig: Figure) -> None:
+def short_labels(names: list[str]) -> list[str]:
+    """The shortest trailing parts of the paths that still tell them apart (`em/trajectory.tum`)."""
+    parts = [Path(n).parts or (n,) for n in names]
+    for depth in range(1, max(len(p) for p in parts) + 1):
+        labels = ["/".join(p[-depth:]) for p in parts]
+        if len(set(labels)) == len(labels):
+            return labels
+    return list(names)
+
+
+def _draw_top_view(
+    ax, reference: Trajectory, result: EvaluationResult, axes: tuple[int, int], fig: Figure, clim: tuple[float, float]
+) -> None:
     a, b = axes
     ax.plot(reference.positions[:, a], reference.positions[:, b], "--", color="0.45", lw=1.0, label="ground truth")
     xy = result.aligned_estimate.positions[:, [a, b]]
@@ -39,7 +51,7 @@ def _draw_top_view(ax, reference: Trajectory, result: EvaluationResult, axes: tu
         segments = np.stack([xy[:-1], xy[1:]], axis=1)
         colours = LineCollection(segments, cmap="jet", linewidths=2.0)
         colours.set_array((result.ape.errors[:-1] + result.ape.errors[1:]) / 2)
-        colours.set_clim(result.ape.statistics.min, result.ape.statistics.max)
+        colours.set_clim(*clim)
         ax.add_collection(colours)
         fig.colorbar(colours, ax=ax, label=_metric_label(result.ape))
     else:
@@ -52,7 +64,9 @@ def _draw_top_view(ax, reference: Trajectory, result: EvaluationResult, axes: tu
     ax.legend(loc="best", fontsize=7)
 
 
-def _draw_over_time(ax, metric: MetricResult, reference_stamps: np.ndarray, t0: float) -> None:
+def _draw_over_time(
+    ax, metric: MetricResult, reference_stamps: np.ndarray, t0: float, top: float, t_range: tuple[float, float]
+) -> None:
     # on the reference's clock (the estimate's may be offset); an RPE value sits at the later pose of its pair
     stamps = reference_stamps if metric.pairs is None else reference_stamps[metric.pairs[:, 1]]
     ax.plot(stamps - t0, metric.errors, color="tab:gray", lw=1.0)
@@ -63,27 +77,42 @@ def _draw_over_time(ax, metric: MetricResult, reference_stamps: np.ndarray, t0: 
         )
     ax.set_xlabel("time since the ground truth's first pose [s]")
     ax.set_ylabel(_metric_label(metric))
-    ax.set_ylim(bottom=0)
+    ax.set_ylim(0, top)
+    ax.set_xlim(*t_range)
     ax.legend(loc="upper right", fontsize=7)
 
 
+def _shared_top(results: list[EvaluationResult], which: str) -> float:
+    """One y-range for a metric across every estimate, so the rows compare by eye."""
+    peaks = [float(np.max(getattr(r, which).errors)) for r in results if getattr(r, which) is not None]
+    return 1.05 * max(peaks) if peaks and max(peaks) > 0 else 1.0
+
+
 def evaluation_figure(reference: Trajectory, results: list[tuple[str, EvaluationResult]]) -> Figure:
-    """One row per (name, result): top view coloured by APE beside the reference, then APE / RPE over time."""
+    """One row per (name, result): top view coloured by APE beside the reference, then APE / RPE over time.
+
+    Every row shares the APE colour scale, each metric's y-range and the time axis; titles are short labels."""
     if not results:
         raise ValueError("nothing to plot")
     axes = top_view_axes(reference)
+    apes = [r.ape for _, r in results if r.ape is not None]
+    clim = (min(m.statistics.min for m in apes), max(m.statistics.max for m in apes)) if apes else (0.0, 1.0)
+    tops = {which: _shared_top([r for _, r in results], which) for which in ("ape", "rpe")}
+    t_range = (0.0, max(float(reference.timestamps[-1] - reference.timestamps[0]), 1e-9))
+    labels = short_labels([name for name, _ in results])
     columns = 1 + int(any(r.ape is not None for _, r in results)) + int(any(r.rpe is not None for _, r in results))
     fig = Figure(figsize=(5.2 * columns, 4.4 * len(results)), layout="constrained")
     grid = fig.subplots(len(results), columns, squeeze=False)
-    for row, (name, result) in enumerate(results):
-        _draw_top_view(grid[row, 0], reference, result, axes, fig)
+    for row, (label, (_, result)) in enumerate(zip(labels, results)):
+        _draw_top_view(grid[row, 0], reference, result, axes, fig, clim)
         grid[row, 0].set_title(
-            f"{name}\n{len(result.association)} matched poses, alignment: {result.alignment.method}", fontsize=9
+            f"{label}\n{len(result.association)} matched poses, alignment: {result.alignment.method}", fontsize=9
         )
         t0 = reference.timestamps[0]  # one time axis for every estimate
         metrics = [m for m in (result.ape, result.rpe) if m is not None]
         for col, metric in enumerate(metrics, start=1):
-            _draw_over_time(grid[row, col], metric, result.association.reference.timestamps, t0)
+            top = tops[metric.metric.lower()]
+            _draw_over_time(grid[row, col], metric, result.association.reference.timestamps, t0, top, t_range)
         for col in range(1 + len(metrics), columns):
             grid[row, col].set_axis_off()
     return fig

@@ -1,4 +1,4 @@
-"""Rich tables of evaluation results: one row per estimate, one table per metric."""
+"""Tables of evaluation results: rich tables (one column per estimate, one table per metric) and TSV."""
 
 from __future__ import annotations
 
@@ -48,3 +48,41 @@ def metric_table(rows: list[tuple[str, int, EvaluationResult]], which: str, opti
     for stat in STATISTIC_NAMES:
         table.add_row(stat, *(f"{getattr(m.statistics, stat):.6f}" for *_, m in present))
     return table
+
+
+TSV_COLUMNS = (
+    "estimate",
+    "metric",
+    "pose_relation",
+    "unit",
+    "matched_poses",
+    "estimate_poses",
+    "alignment",
+    "scale",
+    "count",
+    *STATISTIC_NAMES,
+)
+
+
+def metric_tsv(rows: list[tuple[str, int, EvaluationResult]]) -> str:
+    """Tab-separated text for scripts: a header, then one line per estimate and metric, floats in full (repr)."""
+    lines = ["\t".join(TSV_COLUMNS)]
+    for name, n, result in rows:
+        for metric in (result.ape, result.rpe):
+            if metric is None:
+                continue
+            stats = metric.statistics
+            cells = [
+                name.replace("\t", " "),
+                metric.metric,
+                metric.pose_relation.value,
+                metric.unit,
+                str(result.matched_poses),
+                str(n),
+                result.alignment.method,
+                repr(result.alignment.scale),
+                str(stats.count),
+                *(repr(getattr(stats, s)) for s in STATISTIC_NAMES),
+            ]
+            lines.append("\t".join(cells))
+    return "\n".join(lines) + "\n"
