@@ -2,7 +2,7 @@
 
 `--est-topic /odom` reads an Odometry / PoseStamped / PoseWithCovarianceStamped / TransformStamped topic
 (header stamps). `--est-topic map,base_link` (or `/tf:map,base_link`) composes PARENT -> ... -> CHILD from
-/tf and /tf_static at the stamps of the chain's last moving link; the other moving links are interpolated
+/tf and /tf_static (evo's `/tf:map.base_link` reads the same) at the stamps of the chain's last moving link; the other moving links are interpolated
 there (linear translation, slerp rotation; none is extrapolated), as a tf2 lookup would.
 """
 
@@ -47,8 +47,11 @@ class TopicSpec:
 
 
 def parse_topic_spec(text: str, option: str) -> TopicSpec:
-    """`/pose_topic`, `PARENT,CHILD` (on /tf, /tf_static) or `/tf_topic:PARENT,CHILD`."""
+    """`/pose_topic`, `PARENT,CHILD` (on /tf, /tf_static), `/tf_topic:PARENT,CHILD` or evo's `/tf:PARENT.CHILD`."""
     text = text.strip()
+    topic, colon, frames = text.rpartition(":")
+    if colon and "," not in frames and frames.count(".") == 1:
+        text = f"{topic}:{frames.replace('.', ',')}"
     if "," not in text:
         if not text:
             raise UsageError(f"{option}: empty topic")
@@ -165,8 +168,11 @@ def _interpolate(edge: _Edge, at: np.ndarray) -> np.ndarray:
 
 
 def _chain(source: MessageSource, spec: TopicSpec) -> Trajectory:
-    topics = [spec.topic] if spec.topic else [t for t in TF_TOPICS if t in source.topics]
-    missing = [t for t in topics if t not in source.topics]
+    named = [spec.topic] if spec.topic else []
+    missing = [t for t in named if t not in source.topics]
+    # a named tf topic brings its static companion (/tf -> /tf_static), as a tf listener would
+    wanted = named + [f"{t}_static" for t in named] if named else list(TF_TOPICS)
+    topics = [t for t in wanted if t in source.topics]
     if not topics or missing:
         raise InputError(source.path, f"no tf topic {', '.join(missing) or '/tf'} in the recording")
     edges = _tf_edges(source, topics)
