@@ -4,7 +4,7 @@
     odometry.tum     the odometry the run used, at the same keyframes (compare the two with evo)
     landmarks.json   schema `loss-slam/landmarks` version 1 (below)
     report.json      schema `loss-slam/slam-report` version 1: speed, stage times, memory, counts, DA quality
-    map.png          top view: trajectory, odometry and landmarks with 95 % covariance ellipses
+    map.png          top view (views/map_png.py): paths, landmarks with 95 % ellipses, ground-truth objects
 
 landmarks.json: {"schema", "version", "backend", "latent_dim", "frame", "landmarks": [ {"id", "position" [3, m],
 "covariance" [3x3, m^2, marginal from iSAM2], "latent" [D, unit], "observations", "first_seen" and "last_seen"
@@ -19,9 +19,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
 
-from loss_slam_cli.atomic import write_bytes_atomic, write_text_atomic
+from loss_slam_cli.atomic import write_text_atomic
 from loss_slam_cli.detections import FrameDetections
 from loss_slam_cli.slam.keyframe_loop import SlamResult
 from loss_slam_cli.trajectory import Trajectory, write_tum
@@ -30,7 +29,6 @@ LANDMARKS_SCHEMA = "loss-slam/landmarks"
 REPORT_SCHEMA = "loss-slam/slam-report"
 VERSION = 1
 TRAJECTORY, ODOMETRY, LANDMARKS, REPORT, MAP_PNG = "trajectory.tum", "odometry.tum", "landmarks.json", "report.json", "map.png"
-ELLIPSE_SCALE = float(np.sqrt(5.991))  # 95 % of a 2-D Gaussian
 
 
 def _r(x: float, nd: int = 6) -> float:
@@ -72,41 +70,6 @@ def landmarks_document(result: SlamResult, frames: Sequence[FrameDetections], la
     }
 
 
-def map_figure_png(result: SlamResult, groundtruth: Trajectory | None = None, dpi: int = 110) -> bytes:
-    """Top view (the trajectory's two widest axes) of trajectory, odometry, landmarks and 95 % ellipses."""
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Ellipse
-
-    from loss_slam_cli.evaluate.plot import figure_png, top_view_axes
-
-    a, b = top_view_axes(result.trajectory)
-    fig = Figure(figsize=(7.5, 6.5))
-    ax = fig.add_subplot(1, 1, 1)
-    if groundtruth is not None and len(groundtruth):
-        ax.plot(groundtruth.positions[:, a], groundtruth.positions[:, b], color="0.6", lw=1.0, ls="--", label="ground truth")
-    ax.plot(result.odometry.positions[:, a], result.odometry.positions[:, b], color="tab:orange", lw=0.8, label="odometry")
-    ax.plot(result.trajectory.positions[:, a], result.trajectory.positions[:, b], color="tab:blue", lw=1.2, label=f"{result.backend.upper()} estimate")
-    if result.landmarks:
-        P = np.array([lm.position for lm in result.landmarks])
-        ax.scatter(P[:, a], P[:, b], s=14, color="tab:red", zorder=3, label=f"landmarks ({len(P)})")
-        for lm in result.landmarks:
-            C = lm.covariance[np.ix_([a, b], [a, b])]
-            vals, vecs = np.linalg.eigh(C)
-            vals = np.clip(vals, 0.0, None)
-            angle = float(np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1])))
-            ax.add_patch(Ellipse((lm.position[a], lm.position[b]), 2 * ELLIPSE_SCALE * np.sqrt(vals[1]),
-                                 2 * ELLIPSE_SCALE * np.sqrt(vals[0]), angle=angle, fill=False, color="tab:red", lw=0.7))
-    names = "xyz"
-    ax.set_xlabel(f"{names[a]} [m]")
-    ax.set_ylabel(f"{names[b]} [m]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, lw=0.3)
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title("map (top view, landmark ellipses: 95 %)")
-    fig.tight_layout()
-    return figure_png(fig, dpi=dpi)
-
-
 def write_outputs(
     run_dir: str | Path,
     result: SlamResult,
@@ -124,7 +87,9 @@ def write_outputs(
     write_text_atomic(paths["landmarks"], json.dumps(landmarks_document(result, frames, latent_dim), indent=1) + "\n")
     if map_png:
         paths["map"] = run / MAP_PNG
-        write_bytes_atomic(paths["map"], map_figure_png(result, groundtruth))
+        from loss_slam_cli.views.map_png import write_map_png
+
+        write_map_png(run, paths["map"], groundtruth=groundtruth)
     return paths
 
 
