@@ -54,7 +54,8 @@ class MapPlane:
         return B @ covariance @ B.T
 
 
-PLANAR_RATIO = 0.25  # smallest / middle principal variance below this: the motion spans a plane
+PLANAR_RATIO = 0.25  # smallest / middle principal variance below this: the motion is flat ...
+SPREAD_RATIO = 0.01  # ... and middle / largest above this: it spans a plane, not a line
 
 
 def _basis(up: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +81,8 @@ def map_plane(trajectory: Trajectory, gravity_up: np.ndarray | None = None) -> M
         centred = positions - origin
         values, vectors = np.linalg.eigh(centred.T @ centred / max(len(positions), 1))
         camera_up = -trajectory.poses()[:, :3, 1].mean(axis=0) if len(positions) else np.eye(3)[2]
-        if values[1] > 0 and values[0] / values[1] < PLANAR_RATIO:
+        flat = values[1] > 0 and values[0] / values[1] < PLANAR_RATIO
+        if flat and values[1] / values[2] > SPREAD_RATIO:
             up, source = vectors[:, 0], "motion"
             if up @ camera_up < 0:
                 up = -up  # look from the side the cameras' up points to

@@ -92,6 +92,10 @@ def _ellipse(ax, centre: np.ndarray, covariance: np.ndarray) -> None:
     ax.add_patch(Ellipse(tuple(centre), width, height, angle=angle, fill=False, color="tab:red", lw=0.7))
 
 
+def _turn(o, a, b) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
 def _footprint(uv: np.ndarray) -> np.ndarray:
     """Convex hull (counter-clockwise) of projected corners."""
     points = sorted(set(map(tuple, np.round(uv, 9))))
@@ -101,7 +105,7 @@ def _footprint(uv: np.ndarray) -> np.ndarray:
     def half(seq):
         out: list = []
         for p in seq:
-            while len(out) >= 2 and np.cross(np.subtract(out[-1], out[-2]), np.subtract(p, out[-2])) <= 0:
+            while len(out) >= 2 and _turn(out[-2], out[-1], p) <= 0:
                 out.pop()
             out.append(p)
         return out
