@@ -305,3 +305,13 @@ def test_bad_topics_are_one_line_errors(recordings, capsys):
     for args, expected in cases:
         code, _, err = run_eval(capsys, *args)
         assert code != 0 and expected in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_output_and_nothing_to_compute_are_one_line_errors(pair, capsys):
+    gt, est = pair
+    code, _, err = run_eval(capsys, est, gt, "--no-ape", "--no-rpe")
+    assert code == 2 and "nothing to compute" in err
+    code, _, err = run_eval(capsys, est, gt, "--format", "csv")
+    assert code == 2 and "choose table or tsv" in err
+    code, out, err = run_eval(capsys, est, gt, "--format", "tum")  # the old meaning: a dataset reader
+    assert code == 0 and "APE w.r.t." in out

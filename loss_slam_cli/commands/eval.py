@@ -238,8 +238,9 @@ def register(app: typer.Typer) -> None:
         if not ape and rpe is None:
             cfg = override(cfg, rpe=True)  # --no-ape alone means RPE alone
         if rpe_only and not cfg.rpe:
-            what = "--no-ape" if not ape else "--pose-relation point-distance-ratio is defined for the RPE only:"
-            raise UsageError(f"{what} leaves nothing to compute: add --rpe")
+            if not ape:
+                raise UsageError("--no-ape with --no-rpe leaves nothing to compute")
+            raise UsageError("--pose-relation point-distance-ratio is defined for the RPE only: add --rpe")
         if cfg.n_to_align != -1 and cfg.n_to_align < 3:
             raise UsageError(f"--n-to-align must be -1 (all) or at least 3, got {cfg.n_to_align}")
         if cfg.t_max_diff < 0:
