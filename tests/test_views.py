@@ -202,3 +202,18 @@ def test_view_errors_are_one_line(run, tmp_path, capsys):
     assert code == 1 and "trajectory.tum" in err
     code, _, err = run_cli(capsys, "view", run, run, "--rrd", tmp_path / "x.rrd")
     assert code == 2 and "one RUN" in err
+
+
+def test_a_report_older_than_the_trajectory_is_not_this_runs(run, tmp_path):
+    import os
+    import shutil
+
+    from loss_slam_cli.views.run_folder import RunFolder
+
+    copy = tmp_path / "rerun"
+    shutil.copytree(run, copy)
+    assert RunFolder(copy).dataset is not None and RunFolder(copy).objects
+    stamp = (copy / "trajectory.tum").stat().st_mtime
+    os.utime(copy / "report.json", (stamp - 60, stamp - 60))  # slam is rewriting the run: the report is stale
+    stale = RunFolder(copy)
+    assert stale.report is None and stale.dataset is None and stale.objects is None

@@ -19,7 +19,7 @@ import numpy as np
 from loss_slam_cli.atomic import write_bytes_atomic
 from loss_slam_cli.evaluate.evaluation import EvalOptions, EvaluationResult, MetricResult
 from loss_slam_cli.evaluate.metrics import PoseRelation
-from loss_slam_cli.trajectory import Trajectory, format_tum
+from loss_slam_cli.trajectory import format_tum
 
 # evo's PoseRelation values and unit names, as its titles and labels spell them
 _EVO_RELATION = {

@@ -19,7 +19,6 @@ from collections import Counter
 from pathlib import Path
 from typing import Any, Sequence
 
-
 from loss_slam_cli.atomic import write_text_atomic
 from loss_slam_cli.detections import FrameDetections
 from loss_slam_cli.slam.keyframe_loop import SlamResult

@@ -129,8 +129,12 @@ class RunFolder:
 
     @cached_property
     def report(self) -> dict[str, Any] | None:
+        """report.json, unless it is older than trajectory.tum (then it belongs to an earlier run in this folder,
+        e.g. while slam is writing this one's outputs)."""
         path = self.path / REPORT
-        return _json(path) if path.is_file() else None
+        if not path.is_file() or path.stat().st_mtime < (self.path / TRAJECTORY).stat().st_mtime:
+            return None
+        return _json(path)
 
     @cached_property
     def dataset(self) -> Path | None:
