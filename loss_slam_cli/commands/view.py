@@ -12,7 +12,7 @@ def register(app: typer.Typer) -> None:
     @app.command("view")
     def view(
         runs: List[Path] = typer.Argument(..., metavar="RUN...", help="Finished slam run folders (RUN/trajectory.tum ...)."),
-        rrd: Optional[Path] = typer.Option(None, "--rrd", help="Write the rerun recording here [default: RUN/map.rrd]."),
+        rrd: Optional[Path] = typer.Option(None, "--rrd", help="Write the rerun recording here \\[default: RUN/map.rrd]."),
         spawn: bool = typer.Option(False, "--spawn", help="Stream to a rerun viewer started here (rerun-sdk installs one)."),
         mcap: bool = typer.Option(False, "--mcap", help="Write RUN/map.mcap for Foxglove (foxglove-sdk)."),
         png: bool = typer.Option(
@@ -22,8 +22,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Log a run for rerun (default: RUN/map.rrd), Foxglove (--mcap) or a top-view PNG (--png).
 
-        rerun shows the paths over time, the camera with its keyframe image and detection boxes, landmarks with
-        95 % ellipsoids and ids, each detection's association line, and the sim's ground-truth objects.
+        rerun: paths over time, the camera with its keyframe image and boxes, landmarks with 95 % ellipsoids.
+
+        Also: each detection's association line, and the sim's ground-truth objects (README: what each view shows).
 
         Examples:
 
