@@ -101,12 +101,13 @@ def result_zip(
         for name, array in arrays.items():
             archive.writestr(f"{name}.npy", _npy(array))
         for name, trajectory in ((ref_name, reference), (est_name, estimate)):
-            archive.writestr(f"{_member(name)}.tum", format_tum(trajectory))
+            archive.writestr(f"{name}.tum", format_tum(trajectory))
     return buffer.getvalue()
 
 
 def _member(name: str) -> str:
-    return Path(name).stem or "trajectory"
+    """A trajectory's name in the zip: its file name, as evo_ape names it."""
+    return Path(name).name or "trajectory"
 
 
 def result_paths(path: Path, entries: list[tuple[str, str]]) -> list[Path]:
