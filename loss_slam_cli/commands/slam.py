@@ -43,6 +43,8 @@ def register(app: typer.Typer) -> None:
         overwrite: bool = overwrite_option(),
         seed: Optional[int] = typer.Option(None, "--seed", help="Seed of noisy-gt odometry when the spec has none. \\[default: 0]", rich_help_panel=_RUN),
         map_png: Optional[bool] = typer.Option(None, "--map-png/--no-map-png", help="Write RUN/map.png. \\[default: yes]", rich_help_panel=_RUN),
+        rerun: Optional[Path] = typer.Option(None, "--rerun", help="Also write the run as a rerun recording FILE.rrd (see `loss-slam view`; needs the rerun extra).", rich_help_panel=_RUN),
+        mcap: bool = typer.Option(False, "--mcap", help="Also write RUN/map.mcap for Foxglove (needs the foxglove extra).", rich_help_panel=_RUN),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar.", rich_help_panel=_RUN),
         dataset: DatasetConfig = None,  # type: ignore[assignment]
     ) -> None:
@@ -83,4 +85,12 @@ def register(app: typer.Typer) -> None:
             path, layout.root, cfg, progress=progress, overwrite=overwrite,
             on_ready=lambda fmt: record_inputs(layout, path, fmt, cfg, stages),
         )
+        if rerun is not None:
+            from loss_slam_cli.views import write_rrd
+
+            outcome.paths["rerun"] = write_rrd(layout.root, rerun)
+        if mcap:
+            from loss_slam_cli.views import write_map_mcap
+
+            outcome.paths["mcap"] = write_map_mcap(layout.root)
         Console().print(summary_table(outcome.report, outcome.paths))

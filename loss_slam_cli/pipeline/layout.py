@@ -6,7 +6,8 @@
       features/                 extract: the feature store (feature_store.py)
       segments/                 segment: per-frame cache
       detections.jsonl          segment: open-set detections (detections.py); detections_closed_set.jsonl
-      trajectory.tum odometry.tum landmarks.json report.json map.png map.mcap      slam's outputs
+      trajectory.tum odometry.tum landmarks.json report.json map.png      slam's outputs
+      map.mcap map.rrd          views (Foxglove, rerun)
       .lock                     held by the one process writing the run
 """
 
@@ -72,6 +73,10 @@ class RunLayout:
     @property
     def map_mcap(self) -> Path:
         return self.root / "map.mcap"
+
+    @property
+    def map_rrd(self) -> Path:
+        return self.root / "map.rrd"
 
     @property
     def lock(self) -> Path:
