@@ -9,6 +9,7 @@ import typer
 
 from loss_slam_cli.commands.dataset_options import dataset_options
 from loss_slam_cli.config import DatasetConfig
+from loss_slam_cli.pipeline.distributed.session import RAY_HELP
 
 experiment_app = typer.Typer(
     add_completion=False, rich_markup_mode="rich", no_args_is_help=True,
@@ -28,6 +29,7 @@ def noise_sweep(
     geometric_backend: str = typer.Option("em", "--geometric-backend", help="Back end of the geometric-only ablation."),
     detections: Optional[str] = typer.Option(None, "--detections", help="oracle | a detections file. \\[default: RUN/detections.jsonl via extract + segment]"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
+    ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS", help=RAY_HELP + " One task per (multiplier, seed, variant)."),
     dataset: DatasetConfig = None,  # type: ignore[assignment]
 ) -> None:
     """Run noisy odometry, geometric-only, ML, MM and EM at each odometry noise multiplier (several seeds),
@@ -39,69 +41,60 @@ def noise_sweep(
       loss-slam experiment noise-sweep sample_data/sim_room --detections oracle --multipliers 1..5 --seeds 3
 
       loss-slam experiment noise-sweep worlds/s1 --detections oracle --variants odometry,em --seeds 1
+
+      loss-slam experiment noise-sweep worlds/s1 --detections oracle --ray local
+
+    Finished runs are kept in OUT/cells/ (one JSON file each): a second run, serial or on Ray, reuses them.
+    A run that raises is retried once, then named on stderr (exit 1) and the others are kept.
     """
     import dataclasses
-    import json
-    import platform
 
     from rich.console import Console
     from rich.markdown import Markdown
 
-    from loss_slam_cli.atomic import write_text_atomic
     from loss_slam_cli.config import override
     from loss_slam_cli.errors import UsageError
-    from loss_slam_cli.pipeline.experiment import noise_sweep as sweep, parse_multipliers, summarise, sweep_markdown
+    from loss_slam_cli.pipeline.distributed.session import require_ray
+    from loss_slam_cli.pipeline.experiment import SweepInputs, parse_multipliers, sweep_units
     from loss_slam_cli.pipeline.layout import RunLayout
     from loss_slam_cli.pipeline.slam_run import prepare_run
+    from loss_slam_cli.pipeline.sweep_cells import CellStore, inputs_key
+    from loss_slam_cli.pipeline.sweep_run import run_sweep_units, write_sweep_outputs
 
+    if ray is not None:
+        require_ray()  # before the front end's long work
     ms = parse_multipliers(multipliers)
     if seeds < 1:
         raise UsageError(f"--seeds {seeds}: need at least 1")
-    chosen = [v.strip() for v in variants.split(",") if v.strip()]
+    units = sweep_units(ms, list(range(seeds)), [v.strip() for v in variants.split(",") if v.strip()])
     cfg = dataclasses.replace(ctx.obj, dataset=dataset, slam=override(ctx.obj.slam, detections=detections))
     out_dir = out if out is not None else Path("runs") / f"{dataset_path.resolve().name}-noise-sweep"
     prep = prepare_run(dataset_path, RunLayout(out_dir), cfg, progress, with_odometry=False,
                        require_groundtruth="the noise sweep perturbs ground-truth motion")
-    groundtruth, dets, f = prep.groundtruth, prep.detections, prep.focal_length
-    det_path, det_source = prep.detections_path, prep.detections_source
-    total = len(ms) * seeds * len(chosen)
-    console = Console()
-    if progress:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-        with Progress(TextColumn("[bold]noise sweep[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
-                      TimeElapsedColumn(), console=console) as bar:
-            task = bar.add_task("", total=total)
-            started = [0]
-
-            def tick(label: str) -> None:  # called as each run starts
-                bar.update(task, description=label, completed=started[0])
-                started[0] += 1
-
-            cells = sweep(dets, groundtruth, cfg.slam, f, ms, list(range(seeds)), chosen, geometric_backend,
-                          cfg.eval.t_max_diff, progress=tick)
-            bar.update(task, description="done", completed=total)
-    else:
-        cells = sweep(dets, groundtruth, cfg.slam, f, ms, list(range(seeds)), chosen, geometric_backend, cfg.eval.t_max_diff)
-    summary = summarise(cells)
+    inputs = SweepInputs(prep.detections, prep.groundtruth, cfg.slam, prep.focal_length, geometric_backend, cfg.eval.t_max_diff)
+    store = CellStore(out_dir, inputs_key(inputs, prep.detections_path))
+    outcome = run_sweep_units(inputs, units, store, ray, progress)
+    if outcome.failures:
+        for failure in outcome.failures:
+            typer.echo(f"loss-slam: error: {failure.line()}", err=True)
+        typer.echo(f"loss-slam: {len(outcome.failures)} of {len(units)} runs failed; the {len(outcome.cells)} finished "
+                   f"are kept in {store.root} (run again to retry the rest)", err=True)
+        raise typer.Exit(1)
     meta = {
         "dataset": str(dataset_path),
-        "detections": f"{det_path} ({det_source})",
-        "keyframes": len(dets.frames),
+        "detections": f"{prep.detections_path} ({prep.detections_source})",
+        "keyframes": len(prep.detections.frames),
         "seeds": seeds,
         "multipliers": ms,
         "base_std": cfg.slam.noisy_gt_base_std,
         "geometric_backend": geometric_backend,
         "ape": "translation RMSE vs ground truth; headline unaligned (all runs start at the ground-truth first pose)",
-        "machine": {"platform": platform.platform(), "python": platform.python_version()},
     }
-    markdown = sweep_markdown(summary, meta)
-    write_text_atomic(out_dir / "noise_sweep.md", markdown)
-    doc = {"schema": "loss-slam/noise-sweep", "version": 1, **meta, "summary": summary,
-           "cells": [dataclasses.asdict(c) for c in cells], "slam_config": dataclasses.asdict(cfg.slam)}
-    write_text_atomic(out_dir / "noise_sweep.json", json.dumps(doc, indent=2) + "\n")
+    markdown = write_sweep_outputs(out_dir, meta, [outcome.cells[u] for u in units], cfg.slam, outcome)
+    console = Console()
     console.print(Markdown(markdown))
-    console.print(f"wrote {out_dir / 'noise_sweep.md'} and {out_dir / 'noise_sweep.json'}")
+    console.print(f"wrote {out_dir / 'noise_sweep.md'} and {out_dir / 'noise_sweep.json'} "
+                  f"({outcome.computed} runs computed, {outcome.reused} reused; {outcome.runner})")
 
 
 def register(app: typer.Typer) -> None:

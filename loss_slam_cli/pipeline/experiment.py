@@ -58,6 +58,9 @@ class SweepCell:
     mixtures: int | None = None
 
 
+TIMING_FIELDS = ("seconds", "keyframes_per_second")  # vary run to run: kept out of noise_sweep.json
+
+
 def parse_multipliers(text: str) -> list[float]:
     """'1..5' (integers, inclusive) or '1,2,3.5'."""
     text = text.strip()
@@ -76,6 +79,77 @@ def parse_multipliers(text: str) -> list[float]:
     return values
 
 
+@dataclass(frozen=True)
+class SweepUnit:
+    """One run of the sweep: a variant at one noise multiplier and seed (on the sweep's one world)."""
+
+    multiplier: float
+    seed: int
+    variant: str
+
+    @property
+    def name(self) -> str:
+        return f"M={self.multiplier:g} seed={self.seed} {self.variant}"
+
+    @property
+    def file_name(self) -> str:
+        return f"M{self.multiplier:g}_s{self.seed}_{self.variant}.json"
+
+
+@dataclass
+class SweepInputs:
+    """What every unit of a sweep shares: the world's detections and ground truth, and the settings."""
+
+    detections: DetectionsFile
+    groundtruth: Trajectory
+    cfg: SlamConfig
+    focal_length: float
+    geometric_backend: str = "em"
+    t_max_diff: float = 0.01
+
+
+def sweep_units(multipliers: Sequence[float], seeds: Sequence[int], variants: Sequence[str] = VARIANTS) -> list[SweepUnit]:
+    """Every (multiplier, seed, variant), in the order of the sweep's tables."""
+    unknown = set(variants) - set(VARIANTS)
+    if unknown:
+        raise UsageError(f"unknown variants {sorted(unknown)} (known: {', '.join(VARIANTS)})")
+    return [SweepUnit(float(m), int(s), v) for m in multipliers for s in seeds for v in variants]
+
+
+def run_cell(inputs: SweepInputs, unit: SweepUnit) -> SweepCell:
+    """One unit -> its cell; a pure function of its arguments (timings aside), run in-process or as a Ray task."""
+    cfg, groundtruth, t_max_diff = inputs.cfg, inputs.groundtruth, inputs.t_max_diff
+    stamps = np.array([f.timestamp for f in inputs.detections.frames])
+    m, s, variant = unit.multiplier, unit.seed, unit.variant
+    t0 = time.perf_counter()
+    odometry = keyframe_odometry(
+        OdometrySpec("noisy-gt", multiplier=m, seed=s), stamps, dataset_odometry=None, groundtruth=groundtruth,
+        sigma_rotation=cfg.odometry_sigma_rotation, sigma_translation=cfg.odometry_sigma_translation,
+        noisy_gt_base_std=cfg.noisy_gt_base_std, max_gap=cfg.odometry_max_gap,
+    )
+    if variant == "odometry":
+        traj = odometry.trajectory()
+        return SweepCell(variant, m, s, ape_rmse(groundtruth, traj, False, t_max_diff),
+                         ape_rmse(groundtruth, traj, True, t_max_diff), time.perf_counter() - t0)
+    backend = inputs.geometric_backend if variant == "geometric" else variant
+    run_cfg = dataclasses.replace(cfg, backend=backend, geometric_only=variant == "geometric")
+    detections = inputs.detections
+    result = run_backend(detections.frames, odometry, slam_params(run_cfg, inputs.focal_length), detections.latent_dim)
+    seconds = time.perf_counter() - t0
+    quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations)
+    return SweepCell(
+        variant, m, s,
+        ape_rmse(groundtruth, result.trajectory, False, t_max_diff),
+        ape_rmse(groundtruth, result.trajectory, True, t_max_diff),
+        seconds,
+        keyframes_per_second=len(result.keyframe_frame_indices) / seconds,
+        landmarks=len(result.landmarks),
+        da_precision=None if quality is None else quality["precision"],
+        da_recall=None if quality is None else quality["recall"],
+        mixtures=result.association_counts()["mixture"],
+    )
+
+
 def noise_sweep(
     detections: DetectionsFile,
     groundtruth: Trajectory,
@@ -88,45 +162,13 @@ def noise_sweep(
     t_max_diff: float = 0.01,
     progress: Callable[[str], None] | None = None,
 ) -> list[SweepCell]:
-    """Run every (multiplier, seed, variant); the same inputs give the same cells (timings aside)."""
-    unknown = set(variants) - set(VARIANTS)
-    if unknown:
-        raise UsageError(f"unknown variants {sorted(unknown)} (known: {', '.join(VARIANTS)})")
-    stamps = np.array([f.timestamp for f in detections.frames])
+    """Run every (multiplier, seed, variant) in this process; the same inputs give the same cells (timings aside)."""
+    inputs = SweepInputs(detections, groundtruth, cfg, focal_length, geometric_backend, t_max_diff)
     cells: list[SweepCell] = []
-    for m in multipliers:
-        for s in seeds:
-            odometry = keyframe_odometry(
-                OdometrySpec("noisy-gt", multiplier=m, seed=s), stamps, dataset_odometry=None, groundtruth=groundtruth,
-                sigma_rotation=cfg.odometry_sigma_rotation, sigma_translation=cfg.odometry_sigma_translation,
-                noisy_gt_base_std=cfg.noisy_gt_base_std, max_gap=cfg.odometry_max_gap,
-            )
-            for variant in variants:
-                if progress:
-                    progress(f"M={m:g} seed={s} {variant}")
-                t0 = time.perf_counter()
-                if variant == "odometry":
-                    traj = odometry.trajectory()
-                    cells.append(SweepCell(variant, m, s, ape_rmse(groundtruth, traj, False, t_max_diff),
-                                           ape_rmse(groundtruth, traj, True, t_max_diff), time.perf_counter() - t0))
-                    continue
-                run_cfg = dataclasses.replace(
-                    cfg, backend=geometric_backend if variant == "geometric" else variant, geometric_only=variant == "geometric"
-                )
-                result = run_backend(detections.frames, odometry, slam_params(run_cfg, focal_length), detections.latent_dim)
-                seconds = time.perf_counter() - t0
-                quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations)
-                cells.append(SweepCell(
-                    variant, m, s,
-                    ape_rmse(groundtruth, result.trajectory, False, t_max_diff),
-                    ape_rmse(groundtruth, result.trajectory, True, t_max_diff),
-                    seconds,
-                    keyframes_per_second=len(result.keyframe_frame_indices) / seconds,
-                    landmarks=len(result.landmarks),
-                    da_precision=None if quality is None else quality["precision"],
-                    da_recall=None if quality is None else quality["recall"],
-                    mixtures=result.association_counts()["mixture"],
-                ))
+    for unit in sweep_units(multipliers, seeds, variants):
+        if progress:
+            progress(unit.name)
+        cells.append(run_cell(inputs, unit))
     return cells
 
 
