@@ -55,6 +55,7 @@ def noise_sweep(
     from loss_slam_cli.config import override
     from loss_slam_cli.errors import UsageError
     from loss_slam_cli.pipeline.distributed.session import require_ray
+    from loss_slam_cli.pipeline.distributed.units import UnitsFailed
     from loss_slam_cli.pipeline.experiment import SweepInputs, parse_multipliers, sweep_units
     from loss_slam_cli.pipeline.layout import RunLayout
     from loss_slam_cli.pipeline.slam_run import prepare_run
@@ -75,11 +76,7 @@ def noise_sweep(
     store = CellStore(out_dir, inputs_key(inputs, prep.detections_path))
     outcome = run_sweep_units(inputs, units, store, ray, progress)
     if outcome.failures:
-        for failure in outcome.failures:
-            typer.echo(f"loss-slam: error: {failure.line()}", err=True)
-        typer.echo(f"loss-slam: {len(outcome.failures)} of {len(units)} runs failed; the {len(outcome.cells)} finished "
-                   f"are kept in {store.root} (run again to retry the rest)", err=True)
-        raise typer.Exit(1)
+        raise UnitsFailed("runs", outcome.failures, len(units), store.root)
     meta = {
         "dataset": str(dataset_path),
         "detections": f"{prep.detections_path} ({prep.detections_source})",

@@ -10,6 +10,7 @@ import typer
 from loss_slam_cli.commands.dataset_options import dataset_options
 from loss_slam_cli.commands.run_folder import RUN_PANEL, old_out_option, overwrite_option, run_option, settle_run
 from loss_slam_cli.config import DatasetConfig
+from loss_slam_cli.pipeline.distributed.session import RAY_HELP
 
 ENCODER_PANEL = "Encoder"
 
@@ -50,6 +51,7 @@ def register(app: typer.Typer) -> None:
         dtype: Optional[str] = typer.Option(None, "--dtype", help="auto (default: bfloat16 where the hardware has it) | float32 | bfloat16.", rich_help_panel=RUN_PANEL),
         overwrite: bool = overwrite_option(),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar.", rich_help_panel=RUN_PANEL),
+        ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS", help=RAY_HELP + " Encoder actors (one per CPU, or per GPU with --device cuda), frames in chunks; the same files.", rich_help_panel=RUN_PANEL),
         dataset: DatasetConfig = None,  # type: ignore[assignment]
     ) -> None:
         """Encode every keyframe with a DINO ViT: key-facet patch descriptors and CLS-attention saliency,
@@ -77,12 +79,16 @@ def register(app: typer.Typer) -> None:
             stride=stride, layer=layer, facet=facet, saliency_heads=_heads(saliency_heads), saliency_scale=saliency_scale,
             saliency_stride=saliency_stride, every=every, device=device, batch_size=batch_size, dtype=dtype,
         )}
+        if ray is not None:
+            from loss_slam_cli.pipeline.distributed.session import require_ray
+
+            require_ray()
         layout, path, cfg = settle_run(ctx, dataset_path, run if run is not None else out, flags, overwrite)
         preflight.check_writable(layout.root)
         with open_sequence(path, cfg.dataset) as sequence:  # first: a bad path fails before weights are read
             result = run_extract_stage(
                 layout, sequence, cfg, overwrite=overwrite, progress=progress,
-                on_ready=lambda: record_inputs(layout, path, sequence.format, cfg, ["extract"]),
+                on_ready=lambda: record_inputs(layout, path, sequence.format, cfg, ["extract"]), ray_address=ray,
             )
         m = result.manifest
         enc = m["encoder"]

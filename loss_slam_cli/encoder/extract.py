@@ -118,57 +118,92 @@ def extract_frames(
     progress: bool = True,
 ) -> ExtractResult:
     """Encode the keyframes of `source` into RUN/features/ (the seam behind `run_extract`)."""
+    plan = plan_extraction(source, run_dir, encoder_info(encoder), cfg, overwrite)
+    started = time.perf_counter()
+    with StageProgress("extract", total=len(plan.frames), unit="keyframes", enabled=progress, done=len(plan.done)) as bar:
+        for batch in plan.batches_to_do():
+            loaded = [source[i] for i in batch]  # the whole batch, so every frame is computed in its usual company
+            bar.advance(plan.write_batch(batch, encode_images(encoder, [f.rgb for f in loaded])))
+    return plan.finish(time.perf_counter() - started)
+
+
+@dataclass
+class EncoderInfo:
+    """What the manifest records of an encoder (an encoder in another process sends this back)."""
+
+    name: str
+    description: dict[str, Any]
+    weights_origin: Any  # None: the manifest records the configured weights path
+
+
+def encoder_info(encoder: Encoder) -> EncoderInfo:
+    return EncoderInfo(encoder.name, encoder.describe(), getattr(encoder, "weights_origin", None))
+
+
+@dataclass
+class ExtractionPlan:
+    """A prepared feature store: the manifest written (`complete: false`), the keyframes, those already done."""
+
+    store: FeatureStore
+    manifest: dict[str, Any]
+    frames: list[int]
+    done: set[int]
+    batch_size: int
+    computed: int = 0
+
+    def batches_to_do(self) -> Iterator[list[int]]:
+        """The fixed batches (the i-th batch is always the same frames) that hold a frame still to encode."""
+        for batch in _batches(self.frames, self.batch_size):
+            if any(i not in self.done for i in batch):
+                yield batch
+
+    def write_batch(self, batch: list[int], features: Sequence[Any]) -> int:
+        """Write the batch's frames not yet done (one file each, atomically); returns how many."""
+        stamp_of = dict(zip(self.manifest["frames"], self.manifest["timestamps"]))
+        written = 0
+        for i, f in zip(batch, features):
+            if i in self.done:
+                continue
+            self.store.write(FrameFeatures(
+                frame_index=i, timestamp=stamp_of[i], descriptors=f.descriptors, saliency=f.saliency,
+                load_shape=tuple(f.load_shape), patch_size=f.patch_size, stride=f.stride,
+            ))
+            written += 1
+        self.computed += written
+        return written
+
+    def finish(self, seconds: float) -> ExtractResult:
+        self.manifest["complete"] = True
+        self.store.write_manifest(self.manifest)
+        return ExtractResult(self.manifest, self.computed, len(self.done), seconds)
+
+
+def plan_extraction(
+    source: FrameSource, run_dir: str | Path, info: EncoderInfo, cfg: ExtractConfig, overwrite: bool = False
+) -> ExtractionPlan:
     if cfg.batch_size < 1:
         raise UsageError(f"--batch-size must be >= 1, got {cfg.batch_size}")
     store = FeatureStore(run_dir)
     timestamps = np.asarray(source.timestamps, dtype=np.float64)
     frames = select_keyframes(timestamps, cfg.every, cfg.keyframe_rate)
-    manifest = build_manifest(source, encoder, cfg, frames, [float(timestamps[i]) for i in frames])
+    manifest = build_manifest(source, info, cfg, frames, [float(timestamps[i]) for i in frames])
     _prepare_store(store, manifest, overwrite)
     store.write_manifest(manifest)
-
     stamp_of = dict(zip(manifest["frames"], manifest["timestamps"]))
     done = {i for i in frames if _is_done(store, i, stamp_of[i])}
-    computed, started = 0, time.perf_counter()
-    with StageProgress("extract", total=len(frames), unit="keyframes", enabled=progress, done=len(done)) as bar:
-        for batch in _batches(frames, cfg.batch_size):
-            todo = [i for i in batch if i not in done]
-            if not todo:
-                continue
-            loaded = [source[i] for i in batch]  # the whole batch, so every frame is computed in its usual company
-            features = _encode(encoder, [f.rgb for f in loaded])
-            for i, frame, f in zip(batch, loaded, features):
-                if i in done:
-                    continue
-                store.write(
-                    FrameFeatures(
-                        frame_index=i,
-                        timestamp=stamp_of[i],
-                        descriptors=f.descriptors,
-                        saliency=f.saliency,
-                        load_shape=tuple(f.load_shape),
-                        patch_size=f.patch_size,
-                        stride=f.stride,
-                    )
-                )
-            computed += len(todo)
-            bar.advance(len(todo))
-    seconds = time.perf_counter() - started
-    manifest["complete"] = True
-    store.write_manifest(manifest)
-    return ExtractResult(manifest, computed, len(done), seconds)
+    return ExtractionPlan(store, manifest, frames, done, cfg.batch_size)
 
 
 def build_manifest(
-    source: FrameSource, encoder: Encoder, cfg: ExtractConfig, frames: list[int], timestamps: list[float]
+    source: FrameSource, info: EncoderInfo, cfg: ExtractConfig, frames: list[int], timestamps: list[float]
 ) -> dict[str, Any]:
     import torch
 
     parameters = asdict(cfg)
     runtime = {name: parameters.pop(name) for name in RUNTIME_FIELDS}
-    runtime["weights"] = getattr(encoder, "weights_origin", {"path": cfg.weights})
+    runtime["weights"] = info.weights_origin if info.weights_origin is not None else {"path": cfg.weights}
     runtime.update(torch=torch.__version__, threads=torch.get_num_threads())
-    description = {"name": encoder.name, **encoder.describe()}  # every encoder's manifest names it
+    description = {"name": info.name, **info.description}  # every encoder's manifest names it
     return {
         "format": MANIFEST_FORMAT,
         "version": MANIFEST_VERSION,
@@ -240,7 +275,8 @@ def _is_done(store: FeatureStore, index: int, timestamp: float) -> bool:
     return f.frame_index == index and f.timestamp == timestamp
 
 
-def _encode(encoder: Encoder, images: list[np.ndarray]):
+def encode_images(encoder: Encoder, images: list[np.ndarray]) -> list[Any]:
+    """One batch through the encoder (its batched path where it has one)."""
     batch_fn = getattr(encoder, "features_batch", None)
     if batch_fn is not None:
         return batch_fn(images)

@@ -13,14 +13,20 @@ from loss_slam_cli.pipeline.layout import RunLayout
 
 def run_extract_stage(
     layout: RunLayout, sequence, cfg: Config, overwrite: bool = False, progress: bool = True,
-    on_ready: Callable[[], None] | None = None,
+    on_ready: Callable[[], None] | None = None, ray_address: str | None = None,
 ):
     """Features of the keyframes of `sequence`; returns encoder.extract.ExtractResult. `on_ready()` runs once the
-    encoder and its weights are at hand, before the long work."""
+    encoder and its weights are at hand, before the long work. With `ray_address`, on Ray actors (the same files)."""
     from loss_slam_cli.encoder.extract import extract_frames
     from loss_slam_cli.encoder.registry import build_encoder, resolve_config
 
     resolved = resolve_config(cfg.extract)
+    if ray_address is not None:
+        from loss_slam_cli.pipeline.distributed.extract import extract_on_ray
+        from loss_slam_cli.pipeline.distributed.session import ray_session
+
+        with ray_session(ray_address) as ray:
+            return extract_on_ray(ray, sequence, layout.root, cfg.extract, resolved, overwrite, progress, on_ready)
     encoder = build_encoder(cfg.extract)
     if on_ready is not None:
         on_ready()

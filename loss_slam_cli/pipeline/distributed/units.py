@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence, TypeVar
 
+from loss_slam_cli.errors import LossSlamError
 from loss_slam_cli.progress import StageProgress
 
 U = TypeVar("U")
@@ -25,6 +26,16 @@ class UnitFailure:
 
     def line(self) -> str:
         return f"{self.name}: failed {RETRIES + 1} times: {self.error}"
+
+
+class UnitsFailed(LossSlamError):
+    """Units that failed twice: one `loss-slam: error:` line each, then where the finished ones are (exit 1)."""
+
+    def __init__(self, what: str, failures: Sequence[UnitFailure], total: int, kept_in: object):
+        lines = [f.line() for f in failures]
+        lines.append(f"{len(failures)} of {total} {what} failed; the others are kept in {kept_in} (run again to retry)")
+        super().__init__("\nloss-slam: error: ".join(lines))
+        self.failures = list(failures)
 
 
 def run_serial(
