@@ -1,3 +1,3 @@
 """One module per subcommand; each defines `register(app)`. Order here is the order in --help."""
 
-COMMAND_MODULES = ["info", "sim", "extract", "segment", "slam", "eval", "experiment", "train_encoder", "dump_config"]
+COMMAND_MODULES = ["info", "sim", "extract", "segment", "slam", "batch", "eval", "experiment", "train_encoder", "dump_config"]
