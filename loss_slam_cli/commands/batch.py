@@ -67,7 +67,7 @@ def register(app: typer.Typer) -> None:
                 failures = run_serial(run_recording, None, todo, name, summaries.__setitem__, bar)
             else:
                 with ray_session(ray) as session:
-                    typer.echo(f"loss-slam: batch: {len(todo)} recordings on Ray ({cluster_cpus(session)} CPUs)", err=True)
+                    typer.echo(f"loss-slam: batch: {len(todo)} of {len(recordings)} recordings to run on Ray ({cluster_cpus(session)} CPUs)", err=True)
                     failures = run_on_ray(session, run_recording, None, todo, name, summaries.__setitem__, bar)
         table = Table("recording", "run", "keyframes", "landmarks", "APE (m)", title=f"{len(recordings)} recordings")
         for r in recordings:
