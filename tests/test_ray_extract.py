@@ -22,7 +22,19 @@ def command(dataset, run, weights, *extra):
             "--dtype", "float32", "--every", "1", "--batch-size", "2", "--no-progress", *extra]  # fmt: skip
 
 
-def test_extract_on_ray_actors_writes_the_serial_files_and_resumes(tmp_path, capsys, ray_cluster):
+@pytest.fixture
+def one_thread():
+    """torch with 1 thread here, so that the 2-CPU Ray instance holds 2 encoder actors (each computes with the
+    driver's thread count: torch's CPU results depend on it)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_extract_on_ray_actors_writes_the_serial_files_and_resumes(tmp_path, capsys, ray_cluster, one_thread):
     weights = save_checkpoint(tiny_vit(), tmp_path / "tiny.pth", arch=True)
     data = write_tum_folder(tmp_path / "tum", n=20)
     code, _, err = cli(capsys, *command(data, tmp_path / "serial", weights))

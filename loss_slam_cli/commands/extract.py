@@ -51,7 +51,7 @@ def register(app: typer.Typer) -> None:
         dtype: Optional[str] = typer.Option(None, "--dtype", help="auto (default: bfloat16 where the hardware has it) | float32 | bfloat16.", rich_help_panel=RUN_PANEL),
         overwrite: bool = overwrite_option(),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar.", rich_help_panel=RUN_PANEL),
-        ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS", help=RAY_HELP + " Encoder actors (one per CPU, or per GPU with --device cuda), frames in chunks; the same files.", rich_help_panel=RUN_PANEL),
+        ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS", help=RAY_HELP + " Encoder actors (one per GPU with --device cuda, else one per torch-threads CPUs), frames in chunks; the same files.", rich_help_panel=RUN_PANEL),
         dataset: DatasetConfig = None,  # type: ignore[assignment]
     ) -> None:
         """Encode every keyframe with a DINO ViT: key-facet patch descriptors and CLS-attention saliency,

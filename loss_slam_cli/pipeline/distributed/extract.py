@@ -1,5 +1,5 @@
 """`extract --ray`: keyframes encoded by Ray actors, each loading the encoder once (one per GPU with
-`--device cuda`, else one per CPU), frames sent in chunks of whole batches (so every frame is computed in the
+`--device cuda`, else one per this machine's torch thread count of CPUs), frames sent in chunks of whole batches (so every frame is computed in the
 company it has in a serial run), the files written here by the driver - the same store, manifest and bytes
 as `encoder.extract.extract_frames`, resumable the same way. Only the driver reads the dataset and writes
 the run folder; the workers need the weights file at the same path (or $TORCH_HOME)."""
@@ -23,7 +23,7 @@ IN_FLIGHT = 2  # chunks queued per actor, so an actor never waits for the driver
 
 
 class EncoderActor:
-    """One encoder per worker process, loaded once; `threads` torch threads (the CPUs Ray gave it)."""
+    """One encoder per worker process, loaded once, computing with `threads` torch threads."""
 
     def __init__(self, cfg: ExtractConfig, threads: int):
         import torch
@@ -118,15 +118,25 @@ def _original(exc: BaseException) -> BaseException:
 
 
 def _start_actors(ray: Any, cfg: ExtractConfig) -> list[Any]:
+    """One actor per GPU (`--device cuda`), else one per `threads` CPUs, where `threads` is this process's torch
+    thread count: torch's CPU results depend on it (a saliency value moved in the last bit with 1 thread
+    instead of 2), so each actor computes with the threads a serial run here would, and gets as many CPUs."""
+    import torch
+
+    from loss_slam_cli.errors import UsageError
+
+    threads = torch.get_num_threads()
     resources = ray.cluster_resources()
     on_gpu = cfg.device.startswith("cuda")
-    count = int(resources.get("GPU", 0)) if on_gpu else int(resources.get("CPU", 1))
-    if count < 1:
-        from loss_slam_cli.errors import UsageError
-
-        raise UsageError("--device cuda --ray: the Ray cluster has no GPU (start its nodes with `ray start --num-gpus N`)")
-    actor = ray.remote(EncoderActor).options(num_cpus=1, num_gpus=1 if on_gpu else 0, max_restarts=1, max_task_retries=0)
-    return [actor.remote(cfg, 1) for _ in range(count)]
+    if on_gpu:
+        count, cpus = int(resources.get("GPU", 0)), 1
+        if count < 1:
+            raise UsageError("--device cuda --ray: the Ray cluster has no GPU (start its nodes with `ray start --num-gpus N`)")
+    else:
+        cpus = min(threads, int(resources.get("CPU", 1)))
+        count = max(1, int(resources.get("CPU", 1)) // cpus)
+    actor = ray.remote(EncoderActor).options(num_cpus=cpus, num_gpus=1 if on_gpu else 0, max_restarts=1, max_task_retries=0)
+    return [actor.remote(cfg, threads) for _ in range(count)]
 
 
 def _chunks(batches: list[list[int]], chunk_frames: int) -> list[_Chunk]:
