@@ -9,8 +9,8 @@ Measured in one run (the machine is shared: the load average is recorded before 
   `warmup_s`: paid once per command) from the sweep itself; the cells are checked equal to the serial ones;
 - the overhead per task: N empty tasks through the same runner (units.run_on_ray);
 - extraction throughput: a random ViT-S/8 (DINO key layout) at load size 112, stride 8, float32, on MemorySource
-  frames: one process (torch with every core) vs Ray actors (one per core, one torch thread each), frames/s and
-  frames/s per worker; the feature files are checked equal byte for byte.
+  frames: one process vs Ray actors (each with this process's torch threads, so one actor per 2 cores here),
+  frames/s and frames/s per actor; the feature files are checked equal byte for byte.
 The sim world uses seed 9413 (no test, default or other benchmark uses it).
 """
 
@@ -111,11 +111,13 @@ def bench_extract(ray, root: Path, frames: int) -> dict:
     t0 = time.perf_counter()
     on_ray = extract_on_ray(ray, source, root / "ray", cfg, resolved, progress=False)
     ray_s = time.perf_counter() - t0  # actors' start (model load) included
-    workers = int(ray.cluster_resources()["CPU"])
+    threads = serial.manifest["runtime"]["threads"]
+    workers = max(1, int(ray.cluster_resources()["CPU"]) // threads)  # actors compute with this process's threads
     return {
         "frames": frames, "encoder": "random ViT-S/8, load size 112, stride 8, float32, batch 2",
         "serial_frames_per_s": frames / serial_s, "serial_torch_threads": serial.manifest["runtime"]["threads"],
-        "ray_frames_per_s": frames / ray_s, "ray_workers": workers, "ray_frames_per_s_per_worker": frames / ray_s / workers,
+        "ray_frames_per_s": frames / ray_s, "ray_actors": workers, "ray_threads_per_actor": threads,
+        "ray_frames_per_s_per_actor": frames / ray_s / workers,
         "ray_encode_only_frames_per_s": frames / on_ray.seconds,
         "files_equal_to_serial": store_bytes(root / "serial") == store_bytes(root / "ray"),
     }
