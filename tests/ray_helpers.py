@@ -11,6 +11,9 @@ import pytest
 def ray_cluster():
     import ray
 
+    if ray.is_initialized():  # each module that imports this fixture holds its own copy: the first one starts Ray
+        yield ray
+        return
     ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
     yield ray
     ray.shutdown()
