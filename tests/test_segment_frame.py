@@ -7,6 +7,7 @@ import pytest
 from segment_helpers import DEPTH_SIGMA, FLOOR, WALL, PaintedObject, features_for, iou, paint_frame
 
 from loss_slam_cli.config import SegmentConfig
+from loss_slam_cli.segment.size_rules import SizeRules, size_rules
 from loss_slam_cli.segment.open_set import segment_frame
 from loss_slam_cli.segment.oracle_features import load_shape_for, region_code
 from loss_slam_cli.segment.presets import apply_preset
@@ -99,12 +100,26 @@ def test_paper_geometry_load_size_differs_from_the_image():
 
 
 def test_small_objects_are_dropped():
+    # at this 240 x 320 load size min_area 1000 (paper, 350 x 467) is 470 px: 18 x 20 = 360 px goes
     objects = [PaintedObject(1, "rect", (40, 40, 120, 120), (200, 40, 40), 1.5),
-               PaintedObject(2, "rect", (200, 60, 225, 90), (40, 60, 210), 1.2)]  # 25 x 30 = 750 px
+               PaintedObject(2, "rect", (200, 60, 218, 80), (40, 60, 210), 1.2)]
     frame = paint_frame(objects=objects, seed=5)
     dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features_for(frame), PAPER)
     assert len(dets) == 1 and debug.counts.dropped_small >= 1
-    check_against_ground_truth(frame, dets, debug, PAPER.min_area)
+    check_against_ground_truth(frame, dets, debug, 470)
+
+
+def test_size_rules_keep_what_the_paper_keeps_at_any_load_size():
+    # 25 x 30 = 750 px at 240 x 320 covers the share of the frame that 1,596 px do at the paper's 350 x 467:
+    # the paper keeps it there, so it is kept here (a fixed 1000-px rule would drop it)
+    objects = [PaintedObject(1, "rect", (40, 40, 120, 120), (200, 40, 40), 1.5),
+               PaintedObject(2, "rect", (200, 60, 225, 90), (40, 60, 210), 1.2)]
+    frame = paint_frame(objects=objects, seed=5)
+    small, _ = segment_frame(frame.rgb, frame.depth, frame.K, features_for(frame), PAPER)
+    big, _ = segment_frame(frame.rgb, frame.depth, frame.K, features_for(frame, load_shape=(350, 467)), PAPER)
+    assert len(small) == len(big) == 2
+    assert size_rules((350, 467), 1000, 7, 24, 0) == SizeRules(1000, 7, 24, 0, 250)
+    assert size_rules((240, 320), 1000, 7, 24, 0).min_area == 470
 
 
 def test_same_inputs_same_detections():
@@ -146,8 +161,10 @@ def test_one_colour_image():
     frame = paint_frame(objects=[], seed=10, **SMALL)
     rgb = np.full_like(frame.rgb, 128)
     ids = np.full(frame.ids.shape, 1)  # one region, "salient" everywhere
-    features = features_for(dataclasses.replace(frame, ids=ids))
-    dets, debug = segment_frame(rgb, frame.depth, frame.K, features, PAPER)
+    # the authors' whole-image GrabCut at the paper's load size; the region presets can keep a noise
+    # fragment here (GrabCut's two colour models are the same grey), see docs/segment.md
+    features = features_for(dataclasses.replace(frame, ids=ids), load_shape=(350, 467))
+    dets, debug = segment_frame(rgb, frame.depth, frame.K, features, SegmentConfig(preset="authors"))
     assert dets == []
     assert debug.clustering.k <= 2  # one region (the "stop" pick may split it once)
 

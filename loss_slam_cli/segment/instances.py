@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from loss_slam_cli.segment.resample import resize_nearest
+
 # GrabCut fits a 5-component GMM to each of the foreground and background samples (OpenCV's fixed
 # componentsCount); its k-means initialisation needs at least that many samples of each.
 _GMM_COMPONENTS = 5
@@ -33,11 +35,13 @@ class ComponentCounts:
     kept: int = 0
     dropped_small: int = 0
     dropped_border: int = 0
+    dropped_duplicate: int = 0
 
     def add(self, other: "ComponentCounts") -> None:
         self.kept += other.kept
         self.dropped_small += other.dropped_small
         self.dropped_border += other.dropped_border
+        self.dropped_duplicate += other.dropped_duplicate
 
 
 def erode(mask: np.ndarray, kernel: int) -> np.ndarray:
@@ -50,29 +54,40 @@ def erode(mask: np.ndarray, kernel: int) -> np.ndarray:
     return out.astype(bool)
 
 
-def grabcut_init(mask: np.ndarray, erosion_kernel: int) -> np.ndarray:
-    """The GrabCut label image for a cluster mask: PR_FGD everywhere, BGD on erode(~mask), FGD on erode(mask)."""
+def grabcut_init(mask: np.ndarray, erosion_kernel: int, unsure: np.ndarray | None = None) -> np.ndarray:
+    """The GrabCut label image for a cluster mask: PR_FGD everywhere, BGD on erode(~mask), FGD on erode(mask).
+    `unsure` (optional, same shape): pixels that are never background seeds (BGD on erode(~(mask | unsure)))."""
     import cv2
 
     init = np.full(mask.shape, cv2.GC_PR_FGD, np.uint8)
-    init[erode(~mask, erosion_kernel)] = cv2.GC_BGD
+    init[erode(~(mask if unsure is None else mask | unsure), erosion_kernel)] = cv2.GC_BGD
     init[erode(mask, erosion_kernel)] = cv2.GC_FGD
     return init
 
 
 def grabcut_refine(
-    image: np.ndarray, mask: np.ndarray, erosion_kernel: int, iterations: int, seed: int, roi_margin: int = 0
+    image: np.ndarray,
+    mask: np.ndarray,
+    erosion_kernel: int,
+    iterations: int,
+    seed: int,
+    roi_margin: int = 0,
+    max_pixels: int = 0,
+    unsure: np.ndarray | None = None,
 ) -> np.ndarray:
     """GrabCut-refined foreground (bool, image size) of a cluster mask. `image`: HxWx3 uint8 at the mask's size.
 
     roi_margin > 0 runs GrabCut only on the mask's bounding box grown by that many pixels (everything
     outside is background): faster, and the colour models see local background only. 0 = whole image.
+    max_pixels > 0 (with a region only) runs GrabCut on the region shrunk to at most that many pixels
+    (area-averaged colours, nearest seeds, erosion kernel scaled alike); the result is resampled back
+    bilinearly and the full-resolution seeds are re-imposed (FGD stays foreground, BGD background).
     With fewer than 5 background or foreground seeds GrabCut cannot fit its colour models; the
     initialisation (FGD | PR_FGD) is returned unrefined.
     """
     import cv2
 
-    init = grabcut_init(mask, erosion_kernel)
+    init = grabcut_init(mask, erosion_kernel, unsure)
     is_fg = (init == cv2.GC_FGD) | (init == cv2.GC_PR_FGD)
     if iterations <= 0 or not mask.any():
         return is_fg
@@ -81,22 +96,67 @@ def grabcut_refine(
         ys, xs = np.nonzero(mask)
         y0, y1 = max(int(ys.min()) - roi_margin, 0), min(int(ys.max()) + 1 + roi_margin, mask.shape[0])
         x0, x1 = max(int(xs.min()) - roi_margin, 0), min(int(xs.max()) + 1 + roi_margin, mask.shape[1])
-    labels = np.ascontiguousarray(init[y0:y1, x0:x1])
-    n_fg = int(np.count_nonzero(is_fg[y0:y1, x0:x1]))
-    if n_fg < _GMM_COMPONENTS or labels.size - n_fg < _GMM_COMPONENTS:
+    scale = 1.0
+    if roi_margin > 0 and max_pixels > 0 and (y1 - y0) * (x1 - x0) > max_pixels:
+        scale = float(np.sqrt(max_pixels / ((y1 - y0) * (x1 - x0))))
+    if scale == 1.0:
+        labels = np.ascontiguousarray(init[y0:y1, x0:x1])
+        crop = np.ascontiguousarray(image[y0:y1, x0:x1])
+    else:
+        shape = (max(int(round((y1 - y0) * scale)), 1), max(int(round((x1 - x0) * scale)), 1))
+        crop = cv2.resize(image[y0:y1, x0:x1], (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+        small = resize_nearest(mask[y0:y1, x0:x1], shape)
+        small_unsure = None if unsure is None else resize_nearest(unsure[y0:y1, x0:x1], shape)
+        labels = grabcut_init(small, max(int(round(erosion_kernel * scale)), 1), small_unsure)
+    if not _grabcut(crop, labels, iterations, seed):
         return is_fg
-    cv2.setRNGSeed(int(seed))  # GrabCut's GMM initialisation draws from OpenCV's RNG
-    cv2.grabCut(
-        np.ascontiguousarray(image[y0:y1, x0:x1]),
-        labels,
-        None,
-        np.zeros((1, 65), np.float64),
-        np.zeros((1, 65), np.float64),
-        int(iterations),
-        cv2.GC_INIT_WITH_MASK,
-    )
+    fg = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    if scale != 1.0:
+        up = cv2.resize(fg.astype(np.uint8) * 255, (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR)
+        core = init[y0:y1, x0:x1]
+        fg = ((up >= 128) | (core == cv2.GC_FGD)) & (core != cv2.GC_BGD)
     out = np.zeros(mask.shape, bool)
-    out[y0:y1, x0:x1] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    out[y0:y1, x0:x1] = fg
+    return out
+
+
+def _grabcut(image: np.ndarray, labels: np.ndarray, iterations: int, seed: int) -> bool:
+    """Run GrabCut in place on `labels` (GC_* values); False (labels untouched) when a colour model lacks seeds."""
+    import cv2
+
+    n_fg = int(np.count_nonzero((labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)))
+    if n_fg < _GMM_COMPONENTS or labels.size - n_fg < _GMM_COMPONENTS:
+        return False
+    cv2.setRNGSeed(int(seed))  # GrabCut's GMM initialisation draws from OpenCV's RNG
+    cv2.grabCut(np.ascontiguousarray(image), labels, None, np.zeros((1, 65), np.float64),
+                np.zeros((1, 65), np.float64), int(iterations), cv2.GC_INIT_WITH_MASK)
+    return True
+
+
+def refine_candidates(
+    image: np.ndarray,
+    mask: np.ndarray,
+    erosion_kernel: int,
+    iterations: int,
+    seed: int,
+    roi_margin: int,
+    max_pixels: int,
+    min_candidate_area: int,
+    unsure: np.ndarray | None = None,
+) -> np.ndarray:
+    """GrabCut per candidate: each 4-connected component of a cluster mask (at least `min_candidate_area`
+    pixels) refined on its own region; the union. roi_margin 0: one whole-image GrabCut (the authors')."""
+    if roi_margin <= 0:
+        return grabcut_refine(image, mask, erosion_kernel, iterations, seed)
+    import cv2
+
+    n, label_image, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
+    out = np.zeros(mask.shape, bool)
+    for comp in range(1, n):
+        if int(stats[comp, cv2.CC_STAT_AREA]) < min_candidate_area:
+            continue
+        out |= grabcut_refine(image, label_image == comp, erosion_kernel, iterations, seed, roi_margin, max_pixels,
+                              unsure)
     return out
 
 
@@ -121,3 +181,24 @@ def split_components(
         counts.kept += 1
         kept.append(Instance(mask=label_image == comp, cluster=cluster, area=area, bbox=(x, y, x + w, y + h)))
     return kept, counts
+
+
+def drop_duplicates(instances: list[Instance], max_iou: float) -> tuple[list[Instance], int]:
+    """Without the instances that overlap a larger one by IoU >= max_iou (one object found from two of its
+    clusters); the kept ones stay in their order. Returns (kept, number dropped)."""
+    order = sorted(range(len(instances)), key=lambda i: -instances[i].area)  # stable: ties keep their order
+    kept: list[int] = []
+    for i in order:
+        a = instances[i]
+        if all(_iou(a, instances[j]) < max_iou for j in kept):
+            kept.append(i)
+    return [instances[i] for i in sorted(kept)], len(instances) - len(kept)
+
+
+def _iou(a: Instance, b: Instance) -> float:
+    x0, y0 = max(a.bbox[0], b.bbox[0]), max(a.bbox[1], b.bbox[1])
+    x1, y1 = min(a.bbox[2], b.bbox[2]), min(a.bbox[3], b.bbox[3])
+    if x0 >= x1 or y0 >= y1:
+        return 0.0
+    inter = int(np.count_nonzero(a.mask[y0:y1, x0:x1] & b.mask[y0:y1, x0:x1]))
+    return inter / (a.area + b.area - inter)

@@ -17,10 +17,12 @@ from loss_slam_cli.detections import Detection
 from loss_slam_cli.encoder.store import FrameFeatures
 from loss_slam_cli.errors import InputError
 from loss_slam_cli.segment.cluster import Clustering, cluster_descriptors
-from loss_slam_cli.segment.instances import ComponentCounts, Instance, grabcut_refine, split_components
+from loss_slam_cli.segment.instances import ComponentCounts, Instance, drop_duplicates, refine_candidates, split_components
 from loss_slam_cli.segment.lift import lift_mask
 from loss_slam_cli.segment.resample import grid_to_image, resize_rgb
+from loss_slam_cli.segment.presets import region_rules
 from loss_slam_cli.segment.saliency_vote import cluster_saliency, salient_clusters
+from loss_slam_cli.segment.size_rules import size_rules
 
 
 @dataclass
@@ -47,6 +49,7 @@ class OpenSetDebug:
             "components_kept": self.counts.kept,
             "dropped_small": self.counts.dropped_small,
             "dropped_border": self.counts.dropped_border,
+            "dropped_duplicate": self.counts.dropped_duplicate,
             "dropped_no_depth": self.dropped_no_depth,
         }
 
@@ -94,20 +97,30 @@ def segment_frame(
     image = resize_rgb(rgb, features.load_shape)
     debug = OpenSetDebug(clustering, image, label_image, mean_saliency, salient, cfg.saliency_threshold)
 
-    detections: list[Detection] = []
+    region = region_rules(cfg.preset)
+    rules = size_rules(features.load_shape, cfg.min_area, cfg.erosion_kernel, cfg.grabcut_roi_margin,
+                       region.grabcut_max_pixels)
+    union = np.isin(label_image, salient) if region.grow_into_salient else None
+    candidates: list[Instance] = []
     for c in salient:
-        refined = grabcut_refine(
-            image, label_image == c, cfg.erosion_kernel, cfg.grabcut_iterations, cfg.seed, cfg.grabcut_roi_margin
-        )
-        instances, counts = split_components(refined, c, cfg.min_area, cfg.drop_border)
+        m = label_image == c
+        refined = refine_candidates(image, m, rules.erosion_kernel, cfg.grabcut_iterations, cfg.seed,
+                                    rules.roi_margin, rules.grabcut_max_pixels, rules.min_candidate_area,
+                                    None if union is None else union & ~m)
+        instances, counts = split_components(refined, c, rules.min_area, cfg.drop_border)
         debug.counts.add(counts)
-        for inst in instances:
-            lifted = lift_mask(inst.mask, depth, K, rgb.shape[:2], cfg.erosion_kernel)
-            debug.instances.append(inst)
-            debug.lifted.append(lifted is not None)
-            if lifted is None:
-                debug.dropped_no_depth += 1
-                continue
-            latent = clustering.centroids[c].astype(np.float64)
-            detections.append(lifted.detection(latent, cluster=c, saliency=float(mean_saliency[c])))
+        candidates += instances
+    if region.duplicate_iou > 0:
+        candidates, debug.counts.dropped_duplicate = drop_duplicates(candidates, region.duplicate_iou)
+        debug.counts.kept -= debug.counts.dropped_duplicate
+    detections: list[Detection] = []
+    for inst in candidates:
+        lifted = lift_mask(inst.mask, depth, K, rgb.shape[:2], rules.erosion_kernel)
+        debug.instances.append(inst)
+        debug.lifted.append(lifted is not None)
+        if lifted is None:
+            debug.dropped_no_depth += 1
+            continue
+        latent = clustering.centroids[inst.cluster].astype(np.float64)
+        detections.append(lifted.detection(latent, cluster=inst.cluster, saliency=float(mean_saliency[inst.cluster])))
     return detections, debug

@@ -8,6 +8,7 @@ costs in accuracy: docs/segment.md and bench/results/segment.json.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from typing import Any
 
 from loss_slam_cli.config import SegmentConfig
@@ -15,8 +16,31 @@ from loss_slam_cli.errors import UsageError
 from loss_slam_cli.segment.cluster import ELBOW_PICKS
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {},
+    "authors": {},  # exactly the authors' code: one whole-image GrabCut per salient cluster
+    "paper": {"grabcut_roi_margin": 24},
     "fast": {"grabcut_roi_margin": 24},
+}
+
+
+@dataclass(frozen=True)
+class RegionRules:
+    """How a preset refines candidates (not [segment] options; measured in bench/results/segment.json).
+
+    grabcut_max_pixels: GrabCut's working size, pixels of one candidate's region (0 = load size);
+    grow_into_salient: the other salient clusters are never background seeds, so an object that k-means
+    split over several clusters (one per colour of its texture) can be recovered whole from any of them;
+    duplicate_iou: an instance overlapping a larger one by this IoU is the same object and dropped (0 = off).
+    """
+
+    grabcut_max_pixels: int = 0
+    grow_into_salient: bool = False
+    duplicate_iou: float = 0.0
+
+
+REGION_RULES: dict[str, RegionRules] = {
+    "authors": RegionRules(),
+    "paper": RegionRules(grabcut_max_pixels=16384, grow_into_salient=True, duplicate_iou=0.5),
+    "fast": RegionRules(grabcut_max_pixels=4096, grow_into_salient=True, duplicate_iou=0.5),
 }
 
 
@@ -29,6 +53,11 @@ def apply_preset(cfg: SegmentConfig) -> SegmentConfig:
     cfg = dataclasses.replace(cfg, **updates)
     check(cfg)
     return cfg
+
+
+def region_rules(preset: str) -> RegionRules:
+    """The preset's candidate-refinement rules (an unknown preset: the authors')."""
+    return REGION_RULES.get(preset, RegionRules())
 
 
 def check(cfg: SegmentConfig) -> None:
