@@ -34,13 +34,14 @@ from loss_slam_cli.encoder.store import FeatureStore
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.input_files import sha256_file
 from loss_slam_cli.frame import Frame
+from loss_slam_cli.segment.ground_truth import find_ground_truth, ground_truth_id
 from loss_slam_cli.segment.presets import apply_preset
 from loss_slam_cli.segment.resample import resize_nearest
 
 if TYPE_CHECKING:
     from loss_slam_cli.segment.closed_set import ExternalDetections
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: gt_object_id from ground-truth masks, region GrabCut
 OPEN_SET_OUTPUT = "detections.jsonl"
 CLOSED_SET_OUTPUT = "detections_closed_set.jsonl"
 # Parameters that change an open-set frame's result (the others only choose outputs or the mode).
@@ -264,6 +265,9 @@ def _open_set(
     if not indices:
         raise InputError(store.root, "the feature store holds no frames")
     params = {k: getattr(cfg, k) for k in _OPEN_SET_KEYS}
+    params["preset"] = cfg.preset  # a preset also sets rules that are not options (segment/presets.py)
+    truth = find_ground_truth(dataset_id["path"])
+    params["ground_truth_masks"] = truth.digest if truth is not None else None
     masks_dir = run_dir / "masks"
     report = SegmentReport(path=Path(out) if out else run_dir / OPEN_SET_OUTPUT, mode="open-set")
 
@@ -284,6 +288,8 @@ def _open_set(
         dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features, cfg)
         seconds = time.perf_counter() - t0
         h, w = frame.rgb.shape[:2]
+        if truth is not None:
+            _attach_ground_truth(dets, debug, truth.at(frame.timestamp, _STAMP_TOLERANCE))
         if overlays is not None:
             write_png(overlays / _png_name(index), open_set_overlay(debug, dets))
         if cfg.save_masks:
@@ -303,6 +309,15 @@ def _open_set(
         loss_slam_version=__version__,
     )
     return report
+
+
+def _attach_ground_truth(dets: list[Detection], debug: Any, truth: np.ndarray | None) -> None:
+    """Each detection's gt_object_id from the frame's ground-truth instance mask (none without a mask)."""
+    if truth is None:
+        return
+    kept = [inst.mask for inst, ok in zip(debug.instances, debug.lifted) if ok]
+    for det, mask in zip(dets, kept):
+        det.gt_object_id = ground_truth_id(mask, truth)
 
 
 def _closed_set(
