@@ -1,6 +1,7 @@
 """Benchmark: `segment` speed (s/frame) and object recall / precision on sim worlds.
 
     python bench/segment.py                                    # oracle features, writes bench/results/segment.json
+    python bench/segment.py --encoder classic --room-texture plain,photo   # the offline default, photo rooms too
     python bench/segment.py --encoder dino_vits8 --weights W   # any registered encoder (loss_slam_cli.encoder.registry)
 
 Frames: sim worlds (`loss_slam_cli.sim`: make_world, loop_trajectory, render) at 640x480, the TUM size, so
@@ -14,7 +15,13 @@ would be, as FAISS runs one thread and GrabCut one core); the k-means part alone
 features. The load average is recorded: on a shared machine wall times grow with it, CPU times much less.
 Quality: a detection is a true positive when its mask (at image resolution) has IoU >= 0.5 with a
 ground-truth object's visible mask (one-to-one, greedy by IoU). Recall counts the ground-truth objects the
-method is meant to find: visible area >= min_area at load size and not touching the image border.
+method is meant to find: visible area >= min_area (scaled to the load size, segment/size_rules.py) and not
+touching the image border. `background_detections`: detections whose mask is mostly room (floor, wall,
+rug): what a textured room turns into false objects. `recall_losses`: for every eligible object missed,
+the first step that lost it: "not salient" (under half of it in salient clusters), "split" (no salient
+cluster and no component of the salient union is >= 0.5 IoU with it: k-means mixed it with other things),
+"refine" (a cluster or the salient union had it, GrabCut / the filters / duplicate removal lost it).
+Worlds: seeds that no test, default or training uses (tuning was done on 201-203; report on 301-303).
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import argparse
 import json
 import os
 import time
+from collections import Counter
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -37,6 +45,7 @@ from loss_slam_cli.segment.open_set import segment_frame
 from loss_slam_cli.segment.oracle_features import load_shape_for, oracle_features
 from loss_slam_cli.segment.presets import apply_preset
 from loss_slam_cli.segment.resample import resize_nearest
+from loss_slam_cli.segment.size_rules import size_rules
 from loss_slam_cli.sim.path import loop_trajectory
 from loss_slam_cli.sim.render import default_intrinsics, render
 from loss_slam_cli.sim.world import make_world
@@ -46,11 +55,11 @@ IOU_MATCH = 0.5
 
 
 
-def sim_frames(world_seeds: list[int], frames_per_world: int, width: int, height: int):
+def sim_frames(world_seeds: list[int], frames_per_world: int, width: int, height: int, room_texture: str = "plain"):
     """(world seed, rgb, depth, ids, appearance-id image, K) for evenly spaced views of each world."""
     K = default_intrinsics(width, height)
     for seed in world_seeds:
-        world = make_world(seed)
+        world = make_world(seed, room_texture=room_texture)
         trajectory = loop_trajectory(frames_per_world * 3, loops=1, weave_phase=0.3 * seed)
         appearance = np.zeros(max(o.id for o in world.objects) + 1, np.int64)
         for o in world.objects:
@@ -92,6 +101,8 @@ def match(pred_masks: list[np.ndarray], ids: np.ndarray, eligible: set[int]) -> 
 
 
 def eligible_objects(ids: np.ndarray, load_shape: tuple[int, int], min_area: int) -> set[int]:
+    """Objects off the border with >= min_area px (paper's load size) once scaled to this load size."""
+    min_area = size_rules(load_shape, min_area, 1, 0, 0).min_area
     scale = load_shape[0] * load_shape[1] / ids.size
     out = set()
     for g in np.unique(ids):
@@ -105,10 +116,43 @@ def eligible_objects(ids: np.ndarray, load_shape: tuple[int, int], min_area: int
     return out
 
 
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.count_nonzero(a & b) / max(np.count_nonzero(a | b), 1))
+
+
+def recall_losses(debug, ids: np.ndarray, eligible: set[int], masks: list[np.ndarray]) -> Counter:
+    """Per eligible ground-truth object: found, or the first step that lost it (module docstring)."""
+    import cv2
+
+    labels = debug.label_image
+    salient = np.isin(labels, debug.salient)
+    _, union = cv2.connectedComponents(salient.astype(np.uint8), connectivity=4)
+    at_load = resize_nearest(ids, labels.shape)
+    out: Counter = Counter()
+    for g in eligible:
+        truth = ids == g
+        if any(_iou(m, truth) >= IOU_MATCH for m in masks):
+            out["found"] += 1
+            continue
+        t = at_load == g
+        if salient[t].mean() < 0.5:
+            out["not salient"] += 1
+            continue
+        whole = [_iou(labels == c, t) for c in debug.salient] + [_iou(union == c, t) for c in np.unique(union[t]) if c > 0]
+        out["refine" if max(whole) >= IOU_MATCH else "split"] += 1
+    return out
+
+
+def background_detections(masks: list[np.ndarray], ids: np.ndarray) -> int:
+    """Detections whose mask is mostly room (floor, walls, rug)."""
+    return sum(int(np.count_nonzero(ids[m] == 0) > 0.5 * np.count_nonzero(m)) for m in masks)
+
+
 def run_preset(frames, features, cfg: SegmentConfig) -> dict:
     seconds, cpu_seconds, kmeans_seconds, ks = [], [], [], []
-    tp = found = n_det = n_eligible = 0
+    tp = found = n_det = n_eligible = n_background = 0
     ious: list[float] = []
+    losses: Counter = Counter()
     for (seed, rgb, depth, ids, _, K), feats in zip(frames, features):
         t0, c0 = time.perf_counter(), time.process_time()
         dets, debug = segment_frame(rgb, depth, K, feats, cfg)
@@ -126,6 +170,8 @@ def run_preset(frames, features, cfg: SegmentConfig) -> dict:
         a, b, c, i = match(masks, ids, eligible)
         tp, found, n_det, n_eligible = tp + a, found + b, n_det + c, n_eligible + len(eligible)
         ious += i
+        n_background += background_detections(masks, ids)
+        losses += recall_losses(debug, ids, eligible, masks)
     return {
         "seconds_per_frame_median": round(float(np.median(seconds)), 4),
         "seconds_per_frame_p90": round(float(np.percentile(seconds, 90)), 4),
@@ -138,6 +184,8 @@ def run_preset(frames, features, cfg: SegmentConfig) -> dict:
         "precision": round(tp / n_det, 4) if n_det else None,
         "recall": round(found / n_eligible, 4) if n_eligible else None,
         "mean_iou_of_matches": round(float(np.mean(ious)), 4) if ious else None,
+        "background_detections": n_background,
+        "recall_losses": dict(sorted(losses.items())),
     }
 
 
@@ -147,18 +195,19 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--weights", default="", help="weights file for a real encoder")
     ap.add_argument("--encoder-preset", default="paper", help="the encoder's extract preset")
     ap.add_argument("--oracle-noise", default="0.3,1.0", help="oracle descriptor noise levels (comma-separated)")
-    ap.add_argument("--worlds", default="1,2,3", help="sim world seeds (comma-separated)")
+    ap.add_argument("--worlds", default="301,302,303", help="sim world seeds (comma-separated)")
+    ap.add_argument("--room-texture", default="plain", help="plain and/or photo (comma-separated): one block each")
     ap.add_argument("--frames", type=int, default=6, help="views per world")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
-    ap.add_argument("--presets", default="paper,fast")
-    ap.add_argument("--variants", default="elbow_pick=previous;preset=fast,nredo=3;grabcut_iterations=0",
+    ap.add_argument("--presets", default="authors,paper,fast")
+    ap.add_argument("--variants", default="",
                     help="extra configurations over the paper defaults, ';'-separated FIELD=VALUE lists ('' for none)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "segment.json"))
     args = ap.parse_args(argv)
 
     info = machine_info()
-    frames = list(sim_frames([int(s) for s in args.worlds.split(",")], args.frames, args.width, args.height))
+    worlds = [int(s) for s in args.worlds.split(",")]
     encoder = None
     levels = [float(x) for x in args.oracle_noise.split(",")] if args.encoder == "oracle" else [None]
     if args.encoder != "oracle":
@@ -172,22 +221,27 @@ def main(argv: list[str] | None = None) -> None:
         typed = {k: type(getattr(SegmentConfig(), k))(v) for k, v in fields.items()}
         configs[spec] = apply_preset(replace(SegmentConfig(), **typed))
 
-    frames_info = {"count": len(frames), "size": [args.width, args.height], "worlds": args.worlds}
     results = {}
-    for level in levels:
-        label = args.encoder if level is None else f"oracle(descriptor_noise={level})"
-        t0 = time.perf_counter()
-        features = [make_features(encoder, args.encoder, f[1], f[4], level or 0.0, i) for i, f in enumerate(frames)]
-        feature_seconds = (time.perf_counter() - t0) / len(frames)
-        f0 = features[0]
-        results[label] = {
-            "frames": {**frames_info, "load_shape": list(f0.load_shape),
-                       "grid": f"{f0.grid_shape[0]}x{f0.grid_shape[1]}, stride {f0.stride}, patch {f0.patch_size}"},
-            "feature_seconds_per_frame": round(feature_seconds, 4),
-        }
-        for name, cfg in configs.items():
-            results[label][name] = run_preset(frames, features, cfg)
-            print(label, name, json.dumps(results[label][name]), flush=True)
+    for texture in filter(None, args.room_texture.split(",")):
+        frames = list(sim_frames(worlds, args.frames, args.width, args.height, texture))
+        frames_info = {"count": len(frames), "size": [args.width, args.height], "worlds": args.worlds,
+                       "room_texture": texture}
+        for level in levels:
+            label = args.encoder if level is None else f"oracle(descriptor_noise={level})"
+            label += "" if texture == "plain" else f", {texture} room"
+            t0 = time.perf_counter()
+            features = [make_features(encoder, args.encoder, f[1], f[4], level or 0.0, i) for i, f in enumerate(frames)]
+            feature_seconds = (time.perf_counter() - t0) / len(frames)
+            f0 = features[0]
+            results[label] = {
+                "frames": {**frames_info, "load_shape": list(f0.load_shape),
+                           "grid": f"{f0.grid_shape[0]}x{f0.grid_shape[1]}, stride {f0.stride}, patch {f0.patch_size}"},
+                "feature_seconds_per_frame": round(feature_seconds, 4),
+                "load_average_at_start": list(os.getloadavg()),
+            }
+            for name, cfg in configs.items():
+                results[label][name] = run_preset(frames, features, cfg)
+                print(label, name, json.dumps(results[label][name]), flush=True)
     info["load_average_at_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     for r in results.values():
         r["machine"] = info

@@ -20,7 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from loss_slam_cli.sim.world import SimObject, World
+from loss_slam_cli.sim.world import PHOTO, Appearance, SimObject, World
 from loss_slam_cli.transforms import invert
 
 
@@ -262,10 +262,71 @@ def _light(params: RenderParams) -> np.ndarray:
     return light / np.linalg.norm(light)
 
 
-def _room_radiance(world: World, hits: Hits, params: RenderParams) -> tuple[np.ndarray, np.ndarray]:
+def _face_shades(params: RenderParams) -> np.ndarray:
+    """(6,) Lambertian shade of each room face (see FLOOR, CEILING) under the fixed light."""
+    light = _light(params)
+    out = np.zeros(6, dtype=np.float32)
+    for f in range(6):
+        axis, positive = divmod(f, 2)
+        normal_dot_light = -light[axis] if positive else light[axis]
+        out[f] = params.ambient + (1.0 - params.ambient) * max(0.0, normal_dot_light)
+    return out
+
+
+def _photo_albedo(app: Appearance, u: np.ndarray, v: np.ndarray, texel_m: np.ndarray) -> np.ndarray:
+    """(N, 3) albedo of a photo texture at surface coordinates (u, v) m; texel_m: metres one pixel covers."""
+    from loss_slam_cli.sim.photo import photo_pyramid, sample_photo
+
+    width = photo_pyramid(app.image)[0].shape[1]
+    g = sample_photo(app.image, u, v, app.scale, texel_m * (width / app.scale))[:, None]
+    c0, c1 = app.colors.astype(np.float32)
+    return c0 + (c1 - c0) * g
+
+
+def _albedo(app: Appearance, p: tuple[np.ndarray, ...], uv: tuple[np.ndarray, np.ndarray], texel_m: np.ndarray) -> np.ndarray:
+    if app.pattern == PHOTO:
+        return _photo_albedo(app, uv[0], uv[1], texel_m)
+    return np.where(app.select(*p)[:, None], app.colors[1], app.colors[0]).astype(np.float32)
+
+
+def _photo_room_radiance(world: World, hits: Hits, params: RenderParams, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`_room_radiance` for a room with photographed surfaces (and a rug on the floor)."""
+    ra = world.room_appearance
+    assert ra is not None
+    r = hits.rays
+    p = [r.origin[k] + hits.z * d for k, d in enumerate((r.dx, r.dy, r.dz))]
+    face = hits.face
+    d_norm = np.sqrt(r.dx * r.dx + r.dy * r.dy + r.dz * r.dz)
+    axis = face >> 1
+    d_axis = np.where(axis == 0, r.dx, np.where(axis == 1, r.dy, r.dz))
+    cos_inc = np.abs(d_axis) / d_norm
+    # metres of surface one pixel spans: distance / focal length, stretched by the incidence
+    texel_m = hits.z * d_norm / float(K[0, 0]) / np.maximum(cos_inc, 0.05)
+    albedo = np.zeros(face.shape + (3,), dtype=np.float32)
+    on_floor = face == FLOOR
+    if ra.carpet is not None and ra.carpet_box is not None:
+        x0, y0, x1, y1 = ra.carpet_box
+        on_carpet = on_floor & (p[0] >= x0) & (p[0] <= x1) & (p[1] >= y0) & (p[1] <= y1)
+        on_floor &= ~on_carpet
+    else:
+        on_carpet = np.zeros(face.shape, dtype=bool)
+    groups = [(on_floor, ra.floor, (0, 1)), (on_carpet, ra.carpet, (0, 1)), (face == CEILING, ra.ceiling, (0, 1)),
+              (axis == 0, ra.walls, (1, 2)), (axis == 1, ra.walls, (0, 2))]
+    for sel, app, (a, b) in groups:
+        if app is None or not sel.any():
+            continue
+        pts = tuple(c[sel] for c in p)
+        albedo[sel] = _albedo(app, pts, (pts[a], pts[b]), texel_m[sel])
+    shade = _face_shades(params)[face][..., None]
+    return albedo * shade * np.float32(255.0), cos_inc
+
+
+def _room_radiance(world: World, hits: Hits, params: RenderParams, K: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Shaded colour (H, W, 3, 0..255 float32) and cos(incidence) of the room behind every pixel."""
     ra = world.room_appearance
     assert ra is not None
+    if ra.photographic and K is not None:
+        return _photo_room_radiance(world, hits, params, K)
     r = hits.rays
     px, py, pz = (r.origin[k] + hits.z * d for k, d in enumerate((r.dx, r.dy, r.dz)))
     face = hits.face
@@ -323,7 +384,7 @@ def render(
     """One RGB-D view: rgb (H,W,3) uint8, depth (H,W) float32 metres (NaN = hole), instance ids (H,W) uint16
     (0 = room, else the object id). Noise comes from `rng` in a fixed order, whatever the view shows."""
     hits = cast(world, T_world_cam, K, width, height)
-    color, cos_inc = _room_radiance(world, hits, params)
+    color, cos_inc = _room_radiance(world, hits, params, K)
     _paint_objects(world, hits, params, color, cos_inc)
     color += rng.standard_normal((height, width, 3), dtype=np.float32) * np.float32(params.rgb_noise)
     rgb = np.clip(np.rint(color), 0, 255).astype(np.uint8)

@@ -28,6 +28,8 @@ from loss_slam_cli.errors import InputError, UsageError
 Shape = Literal["box", "cylinder", "sphere"]
 SHAPES: tuple[str, ...] = ("box", "cylinder", "sphere")
 PATTERNS: tuple[str, ...] = ("stripes", "checker", "blobs", "gradient", "dots")
+PHOTO = "photo"  # a room surface only: a tinted photograph (sim/photo.py), `image` names it
+ROOM_TEXTURES: tuple[str, ...] = ("plain", "photo")
 
 WORLD_SCHEMA = "loss-slam/sim-world"
 WORLD_VERSION = 1
@@ -53,18 +55,19 @@ class Appearance:
     scale: float
     direction: np.ndarray
     waves: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    image: str = ""  # photo pattern: the photograph's name (sim/photo.py PHOTOS)
 
     def __post_init__(self) -> None:
         self.colors = np.asarray(self.colors, dtype=np.float64).reshape(2, 3)
         self.direction = np.asarray(self.direction, dtype=np.float64).reshape(3)
         self.waves = np.asarray(self.waves, dtype=np.float64).reshape(-1, 4)
-        if self.pattern not in PATTERNS:
+        if self.pattern not in PATTERNS and not (self.pattern == PHOTO and self.image):
             raise ValueError(f"unknown pattern {self.pattern!r}")
 
     @property
     def binary(self) -> bool:
-        """True for two-colour patterns (everything but the gradient)."""
-        return self.pattern != "gradient"
+        """True for two-colour patterns (everything but the gradient and photographs)."""
+        return self.pattern not in ("gradient", PHOTO)
 
     def select(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Which of the two colours (bool: the second) a binary pattern shows at points (x, y, z), any shape."""
@@ -101,7 +104,7 @@ class Appearance:
         return np.where(sel[:, None], c1, c0)
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        out = {
             "id": self.id,
             "pattern": self.pattern,
             "colors": np.round(self.colors, 6).tolist(),
@@ -109,11 +112,14 @@ class Appearance:
             "direction": np.round(self.direction, 9).tolist(),
             "waves": np.round(self.waves, 9).tolist(),
         }
+        if self.image:
+            out["image"] = self.image
+        return out
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> "Appearance":
         return cls(int(d["id"]), d["pattern"], np.array(d["colors"]), float(d["scale"]),
-                   np.array(d["direction"]), np.array(d.get("waves", [])))
+                   np.array(d["direction"]), np.array(d.get("waves", [])), str(d.get("image", "")))
 
 
 @dataclass
@@ -185,6 +191,12 @@ class RoomAppearance:
     floor: Appearance
     walls: Appearance
     ceiling: Appearance
+    carpet: Appearance | None = None  # a rug lying on the floor over carpet_box
+    carpet_box: tuple[float, float, float, float] | None = None  # x0, y0, x1, y1 (world, m)
+
+    @property
+    def photographic(self) -> bool:
+        return any(a is not None and a.pattern == PHOTO for a in (self.floor, self.walls, self.ceiling, self.carpet))
 
 
 @dataclass
@@ -230,7 +242,9 @@ class World:
             "seed": self.seed,
             "frame": "world: x, y horizontal, z up; floor z = 0; room centred on the origin",
             "room": {"size": np.round(self.room, 9).tolist(), "floor": ra.floor.to_json(),
-                     "walls": ra.walls.to_json(), "ceiling": ra.ceiling.to_json()},
+                     "walls": ra.walls.to_json(), "ceiling": ra.ceiling.to_json(),
+                     **({} if ra.carpet is None else {"carpet": ra.carpet.to_json(),
+                                                       "carpet_box": [round(v, 9) for v in ra.carpet_box or ()]})},
             "loop": [round(self.loop[0], 9), round(self.loop[1], 9)],
             "appearances": [a.to_json() for a in self.appearances],
             "objects": [o.to_json() for o in self.objects],
@@ -254,9 +268,12 @@ class World:
                 room=np.array(room["size"]),
                 appearances=[Appearance.from_json(a) for a in d["appearances"]],
                 seed=int(d["seed"]),
-                room_appearance=RoomAppearance(Appearance.from_json(room["floor"]),
-                                               Appearance.from_json(room["walls"]),
-                                               Appearance.from_json(room["ceiling"])),
+                room_appearance=RoomAppearance(
+                    Appearance.from_json(room["floor"]), Appearance.from_json(room["walls"]),
+                    Appearance.from_json(room["ceiling"]),
+                    Appearance.from_json(room["carpet"]) if "carpet" in room else None,
+                    tuple(float(v) for v in room["carpet_box"]) if "carpet" in room else None,  # type: ignore[arg-type]
+                ),
                 loop=(float(d["loop"][0]), float(d["loop"][1])),
                 repeated_pairs=[tuple(p["objects"]) for p in d["repeated_pairs"]],  # type: ignore[misc]
                 close_pairs=[tuple(p["objects"]) for p in d["close_pairs"]],  # type: ignore[misc]
@@ -338,6 +355,26 @@ def default_room_appearance(rng: np.random.Generator) -> RoomAppearance:
     ceiling = Appearance(-3, "stripes", np.array([[0.80, 0.80, 0.79], [0.84, 0.84, 0.83]]), 0.6,
                          np.array([1.0, 0.0, 0.0]))
     return RoomAppearance(floor, walls, ceiling)
+
+
+def photo_room_appearance(rng: np.random.Generator, room: np.ndarray) -> RoomAppearance:
+    """Room surfaces like real ones: photographed gravel / brick floors and walls, and a coloured rug
+    (grass photo, tinted) on the floor, in muted and in strong colours. The ceiling stays plain."""
+    floor_photo, wall_photo = rng.choice(["gravel", "brick"]), rng.choice(["brick", "gravel"])
+    warm = rng.uniform(0.85, 1.15, size=3) * np.array([0.48, 0.42, 0.36])
+    floor = Appearance(-1, PHOTO, np.stack([0.45 * warm, 1.45 * warm]), float(rng.uniform(0.8, 1.6)),
+                       np.array([0.0, 0.0, 1.0]), image=str(floor_photo))
+    tint = rng.uniform(0.85, 1.15, size=3) * np.array([0.70, 0.56, 0.48])
+    walls = Appearance(-2, PHOTO, np.stack([0.55 * tint, 1.3 * tint]), float(rng.uniform(1.0, 2.0)),
+                       np.array([0.0, 0.0, 1.0]), image=str(wall_photo))
+    ceiling = Appearance(-3, "stripes", np.array([[0.80, 0.80, 0.79], [0.84, 0.84, 0.83]]), 0.6,
+                         np.array([1.0, 0.0, 0.0]))
+    rug = _saturated(float(rng.uniform()), 0.7)
+    carpet = Appearance(-4, PHOTO, np.stack([0.35 * rug, rug]), float(rng.uniform(0.5, 1.0)),
+                        np.array([0.0, 0.0, 1.0]), image="grass")
+    cx, cy = rng.uniform(-0.25, 0.25, size=2) * room[:2]
+    hx, hy = rng.uniform(0.6, 1.2), rng.uniform(0.4, 0.9)
+    return RoomAppearance(floor, walls, ceiling, carpet, (float(cx - hx), float(cy - hy), float(cx + hx), float(cy + hy)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -425,13 +462,18 @@ def make_world(
     close_gap: tuple[float, float] = CLOSE_GAP,
     repeat_min_distance: float = REPEAT_MIN_DISTANCE,
     max_tries: int = 4000,
+    room_texture: str = "plain",
 ) -> World:
     """A random room with n_objects objects standing on the floor (deterministic in `seed`).
 
     By default n_objects // 7 (at least 1) repeated-appearance pairs (centres at least repeat_min_distance
     apart) and as many close pairs of different appearances (footprints close_gap = (min, max) m apart).
+    room_texture: "plain" (procedural, low contrast) or "photo" (photographed floor and walls and a rug,
+    sim/photo.py; drawn from a generator of its own, so the objects are those of the plain world).
     Raises UsageError when the objects do not fit.
     """
+    if room_texture not in ROOM_TEXTURES:
+        raise UsageError(f"--room-texture must be one of {', '.join(ROOM_TEXTURES)} (got '{room_texture}')")
     if not 1 <= n_objects <= 60:
         raise UsageError(f"--objects must be between 1 and 60 (got {n_objects})")
     n_rep = max(1, n_objects // 7) if n_repeated_pairs is None else n_repeated_pairs
@@ -520,5 +562,7 @@ def make_world(
     for k, (shape, size, xy, yaw) in enumerate(shapes, start=1):
         center = np.array([xy[0], xy[1], size[2] / 2])
         objects.append(SimObject(k, assignment[k], shape, center, size, yaw))
-    return World(objects, room_arr, appearances, seed, default_room_appearance(rng), loop,
-                 repeated_pairs, close_pairs)
+    room_appearance = default_room_appearance(rng)
+    if room_texture == "photo":
+        room_appearance = photo_room_appearance(np.random.default_rng((seed, 0x7E47)), room_arr)
+    return World(objects, room_arr, appearances, seed, room_appearance, loop, repeated_pairs, close_pairs)
