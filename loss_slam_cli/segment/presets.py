@@ -18,7 +18,7 @@ from loss_slam_cli.segment.cluster import ELBOW_PICKS
 PRESETS: dict[str, dict[str, Any]] = {
     "authors": {},  # exactly the authors' code: one whole-image GrabCut per salient cluster
     "paper": {"grabcut_roi_margin": 24},
-    "fast": {"grabcut_roi_margin": 24},
+    "fast": {"grabcut_roi_margin": 24, "nredo": 3},
 }
 
 
