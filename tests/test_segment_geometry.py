@@ -133,3 +133,29 @@ def test_a_thin_mask_uses_all_its_pixels_for_depth():
     mask[20:23, 5:60] = True  # 3 px tall: a 7x7 erosion removes it
     depth = np.full((48, 64), 1.25, np.float32)
     assert lift_mask(mask, depth, K, (48, 64), 7).depth == pytest.approx(1.25)
+
+
+def test_lift_mask_on_the_object_window_equals_the_whole_image_computation():
+    """lift_mask works on the mask's box only; the answer is that of resampling the whole mask."""
+    from loss_slam_cli.segment.lift import robust_depth
+    from loss_slam_cli.segment.resample import resize_nearest
+
+    rng = np.random.default_rng(3)
+    K = np.array([[525.0, 0, 319.5], [0, 525.0, 239.5], [0, 0, 1]])
+    for t in range(40):
+        mask = np.zeros((350, 467), bool)
+        y, x = rng.integers(0, 340), rng.integers(0, 460)
+        h, w = rng.integers(1, 120, size=2)
+        mask[y:y + h, x:x + w] = True
+        mask[rng.random(mask.shape) < 0.0005] = True
+        depth_shape = (480, 640) if t % 2 else (240, 320)
+        depth = rng.uniform(0.5, 5, depth_shape).astype(np.float32)
+        depth[rng.random(depth_shape) < 0.3] = np.nan
+        got = lift_mask(mask, depth, K, (480, 640), 7)
+        ys, xs = np.nonzero(resize_nearest(mask, (480, 640)))
+        core = erode(mask, 7)
+        stats = robust_depth(depth, resize_nearest(core if core.any() else mask, depth_shape))
+        assert got is not None and stats is not None
+        assert got.pixel == (float(xs.mean()), float(ys.mean())) and got.area == xs.size
+        assert got.bbox == (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+        assert (got.depth, got.depth_spread) == stats

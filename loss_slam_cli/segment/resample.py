@@ -26,7 +26,8 @@ def grid_to_image(grid: np.ndarray, load_shape: tuple[int, int], patch_size: int
     return grid[np.ix_(rows, cols)]
 
 
-def _nearest_index(n_dst: int, n_src: int) -> np.ndarray:
+def nearest_index(n_dst: int, n_src: int) -> np.ndarray:
+    """Source index of each of n_dst cells (nearest, centre to centre); non-decreasing."""
     idx = np.floor((np.arange(n_dst, dtype=np.float64) + 0.5) * (n_src / n_dst)).astype(np.int64)
     return np.clip(idx, 0, n_src - 1)
 
@@ -35,8 +36,8 @@ def resize_nearest(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Nearest-neighbour resize of an (H, W[, C]) array to `shape` = (H', W'), centre to centre."""
     if image.shape[:2] == tuple(shape):
         return image
-    rows = _nearest_index(shape[0], image.shape[0])
-    cols = _nearest_index(shape[1], image.shape[1])
+    rows = nearest_index(shape[0], image.shape[0])
+    cols = nearest_index(shape[1], image.shape[1])
     return image[np.ix_(rows, cols)]
 
 
