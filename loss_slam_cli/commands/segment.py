@@ -29,7 +29,7 @@ def register(app: typer.Typer) -> None:
         run: Optional[Path] = run_option(),
         overwrite: bool = overwrite_option(),
         preset: Optional[str] = typer.Option(
-            None, "--preset", help="paper | fast (fast: GrabCut on a box around each mask, not the whole image)."
+            None, "--preset", help="paper (region GrabCut) | fast (also 3 k-means restarts) | authors (the authors' whole-image GrabCut)."
         ),
         k_max: Optional[int] = typer.Option(None, "--k-max", help="Largest k tried. \\[default: 14]", rich_help_panel=_ALGO),
         elbow_ratio: Optional[float] = typer.Option(
