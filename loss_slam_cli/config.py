@@ -33,6 +33,11 @@ class DatasetConfig:
     odometry_frames: str = ""  # "PARENT,CHILD" when odometry_topic is a /tf topic
     groundtruth_frames: str = ""  # "PARENT,CHILD" when groundtruth_topic is a /tf topic
     typestore: str = ""  # ROS2 bags without embedded definitions: e.g. ROS2_HUMBLE; empty = from the bag's ros_distro
+    depth_scale: float = 0.0  # stored depth units per metre; 0 = from the encoding (16UC1 1000, TUM PNG 5000, 32FC1 1)
+    max_depth: float = 10.0  # m; farther depth is "no reading" in every stage
+    odom_frame: str = "odom"  # TF odometry: the chain odom_frame -> camera frame
+    camera_frame: str = ""  # the camera's TF frame; empty = the RGB images' header frame_id
+    extrinsics: list[float] = field(default_factory=list)  # T_base_cam x,y,z,qx,qy,qz,qw; empty = from the TF tree
 
 
 @dataclass

@@ -43,7 +43,7 @@ def synthetic(n: int = 6, seed: int = 0, depth_unit: float = 5000.0) -> Syntheti
     rgb = [rng.integers(0, 256, (H, W, 3), dtype=np.uint8) for _ in range(n)]
     depth = []
     for _ in range(n):
-        d = (rng.integers(1, 60000, (H, W)) / depth_unit).astype(np.float32)
+        d = (rng.integers(1, int(min(60000, 9.99 * depth_unit)), (H, W)) / depth_unit).astype(np.float32)  # within max_depth
         d[rng.random((H, W)) < 0.15] = np.nan
         depth.append(d)
     poses = [

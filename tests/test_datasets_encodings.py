@@ -62,8 +62,9 @@ def test_odometry_as_pose_stamped_and_tf(tmp_path):
             np.testing.assert_allclose(frame.odometry, data.poses[i], atol=1e-12)
 
     tf_bag = write_sequence(tmp_path / "tf.mcap", data.frames(), "mcap", K, odometry_type="tf")
-    with pytest.raises(UsageError, match="--odometry-frames odom,base_link"):
-        open_sequence(tf_bag, DatasetConfig(odometry_topic="/tf"))
+    with open_sequence(tf_bag, DatasetConfig(odometry_topic="/tf")) as seq:  # the whole tree, for the TF chain
+        assert seq.odometry is None and seq.tf.frames == ["base_link", "odom"]
+        np.testing.assert_allclose(seq.tf.lookup("odom", "base_link", seq.timestamps), data.poses, atol=1e-12)
     with open_sequence(tf_bag, DatasetConfig(odometry_topic="/tf", odometry_frames="odom,base_link")) as seq:
         assert seq.odometry is not None and len(seq.odometry) == 4
         for i, frame in enumerate(seq):

@@ -1,4 +1,8 @@
-"""Depth maps stored as integers (TUM PNG: metres x 5000; ROS 16UC1: millimetres) <-> float metres."""
+"""Depth maps stored as integers (TUM PNG: metres x 5000; ROS 16UC1: millimetres) <-> float metres.
+
+"No reading" is NaN in every stage: 0, NaN, +-inf, the 16-bit maximum 65535 (a Kinect / RealSense
+driver's "too far or unknown") and anything beyond the reader's max depth never become a point.
+"""
 
 from __future__ import annotations
 
@@ -6,13 +10,23 @@ import numpy as np
 
 TUM_UNITS_PER_METRE = 5000.0
 MM_PER_METRE = 1000.0
+UINT16_NO_READING = 65535
+DEFAULT_MAX_DEPTH = 10.0  # m
 
 
 def depth_from_units(raw: np.ndarray, units_per_metre: float) -> np.ndarray:
-    """float32 metres; 0 (no measurement) becomes NaN."""
+    """float32 metres; 0 and 65535 (no measurement) become NaN."""
     depth = raw.astype(np.float32) / np.float32(units_per_metre)
-    depth[raw == 0] = np.nan
+    depth[(raw == 0) | (raw == UINT16_NO_READING)] = np.nan
     return depth
+
+
+def clean_depth(depth: np.ndarray, max_depth: float) -> np.ndarray:
+    """`depth` (float metres) with NaN wherever it is not a reading: non-finite, <= 0 or > max_depth."""
+    out = np.asarray(depth, dtype=np.float32).copy()
+    with np.errstate(invalid="ignore"):
+        out[~np.isfinite(out) | (out <= 0) | (out > max_depth)] = np.nan
+    return out
 
 
 def depth_to_units(depth: np.ndarray, units_per_metre: float) -> np.ndarray:

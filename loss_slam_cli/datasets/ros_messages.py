@@ -30,7 +30,12 @@ POSE_TYPES = (ODOMETRY, POSE_STAMPED, POSE_WITH_COVARIANCE_STAMPED, TRANSFORM_ST
 # Types whose first field is std_msgs/Header: their stamp can be read from the raw bytes.
 HEADER_FIRST_TYPES = frozenset((*IMAGE_TYPES, CAMERA_INFO, *POSE_TYPES))
 
-COLOR_ENCODINGS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
+COLOR_ENCODINGS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1,
+                   "bayer_rggb8": 1, "bayer_bggr8": 1, "bayer_gbrg8": 1, "bayer_grbg8": 1}
+# OpenCV names a Bayer pattern by the second row's first two pixels: ROS's RGGB is OpenCV's BG
+BAYER_TO_RGB = {"bayer_rggb8": "COLOR_BayerBG2RGB", "bayer_bggr8": "COLOR_BayerRG2RGB",
+                "bayer_gbrg8": "COLOR_BayerGR2RGB", "bayer_grbg8": "COLOR_BayerGB2RGB"}
+DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "equidistant")
 DEPTH_ENCODINGS = {"16UC1": 2, "32FC1": 4}
 
 
@@ -152,9 +157,11 @@ def decode_rgb(msg: Any, msgtype: str) -> np.ndarray:
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     encoding = str(msg.encoding)
     if encoding not in COLOR_ENCODINGS:
-        raise MessageError(f"colour encoding '{encoding}' is not supported (rgb8, bgr8, rgba8, bgra8, mono8)")
+        raise MessageError(f"colour encoding '{encoding}' is not supported ({', '.join(COLOR_ENCODINGS)})")
     channels = COLOR_ENCODINGS[encoding]
     pixels = _pixels(msg, channels).reshape(int(msg.height), int(msg.width), channels)
+    if encoding in BAYER_TO_RGB:
+        return cv2.cvtColor(np.ascontiguousarray(pixels[:, :, 0]), getattr(cv2, BAYER_TO_RGB[encoding]))
     if encoding == "mono8":
         return np.repeat(pixels, 3, axis=2)
     if encoding.startswith("bgr"):
@@ -182,9 +189,10 @@ def _decode_compressed_depth(msg: Any) -> np.ndarray:
     return depth_from_units(png, MM_PER_METRE)
 
 
-def decode_depth(msg: Any, msgtype: str) -> np.ndarray:
-    """HxW float32 metres, NaN invalid: 16UC1 (mm, 0 = invalid), 32FC1 (m; NaN, inf and <= 0 invalid),
-    compressedDepth, or a 16-bit PNG CompressedImage (mm)."""
+def decode_depth(msg: Any, msgtype: str, units_per_metre: float | None = None) -> np.ndarray:
+    """HxW float32 metres, NaN invalid: 16UC1 (mm, 0 and 65535 = invalid), 32FC1 (m; NaN, inf and <= 0
+    invalid), compressedDepth, or a 16-bit PNG CompressedImage (mm). `units_per_metre` overrides the
+    encoding's unit (16UC1 1000, 32FC1 1)."""
     import cv2
 
     if msgtype == COMPRESSED_IMAGE:
@@ -193,7 +201,7 @@ def decode_depth(msg: Any, msgtype: str) -> np.ndarray:
         png = cv2.imdecode(_buffer(msg.data), cv2.IMREAD_UNCHANGED)
         if png is None or png.dtype != np.uint16 or png.ndim != 2:
             raise MessageError(f"CompressedImage format '{msg.format}' is not 16-bit depth")
-        return depth_from_units(png, MM_PER_METRE)
+        return depth_from_units(png, units_per_metre or MM_PER_METRE)
     encoding = str(msg.encoding)
     if encoding not in DEPTH_ENCODINGS:
         raise MessageError(f"depth encoding '{encoding}' is not supported (16UC1 millimetres, 32FC1 metres)")
@@ -202,8 +210,10 @@ def decode_depth(msg: Any, msgtype: str) -> np.ndarray:
     pixels = _pixels(msg, DEPTH_ENCODINGS[encoding])
     if encoding == "16UC1":
         mm = np.ascontiguousarray(pixels).view(f"{order}u2").reshape(height, width).astype(np.uint16)
-        return depth_from_units(mm, MM_PER_METRE)
+        return depth_from_units(mm, units_per_metre or MM_PER_METRE)
     depth = np.ascontiguousarray(pixels).view(f"{order}f4").reshape(height, width).astype(np.float32)
+    if units_per_metre:
+        depth /= np.float32(units_per_metre)
     depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
     return depth
 
@@ -217,6 +227,48 @@ def camera_matrix(msg: Any) -> np.ndarray:
     if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.all(np.isfinite(K)):
         raise MessageError(f"CameraInfo has no valid K (fx={K[0, 0]}, fy={K[1, 1]})")
     return K
+
+
+def distortion(msg: Any) -> tuple[str, np.ndarray]:
+    """(model, coefficients) of a CameraInfo; coefficients all zero means none. MessageError for a model
+    with non-zero coefficients this project cannot undistort."""
+    model = str(getattr(msg, "distortion_model", "") or "")
+    d = getattr(msg, "d", None)
+    if d is None:
+        d = getattr(msg, "D", [])
+    coeffs = np.asarray(d if d is not None else [], dtype=np.float64).reshape(-1)
+    if coeffs.size and not np.all(np.isfinite(coeffs)):
+        raise MessageError(f"CameraInfo distortion coefficients are not finite: {coeffs.tolist()}")
+    if np.any(coeffs != 0) and model not in DISTORTION_MODELS:
+        raise MessageError(
+            f"CameraInfo distortion model '{model}' with coefficients {coeffs.tolist()} is not supported "
+            f"(undistorted: {', '.join(DISTORTION_MODELS)}); pass rectified images (image_rect) or --intrinsics"
+        )
+    if model == "equidistant" and np.any(coeffs != 0) and coeffs.size != 4:
+        raise MessageError(f"CameraInfo equidistant distortion needs 4 coefficients, got {coeffs.size}")
+    return model, coeffs
+
+
+def header_frame(msg: Any) -> str:
+    """header.frame_id without a leading '/'."""
+    return _frame_name(msg.header.frame_id)
+
+
+def pose_child_frame(msg: Any, msgtype: str) -> str:
+    """The frame a pose message moves: child_frame_id of Odometry / TransformStamped, else ''."""
+    if msgtype in (ODOMETRY, TRANSFORM_STAMPED):
+        return _frame_name(getattr(msg, "child_frame_id", ""))
+    return ""
+
+
+def pose_covariance(msg: Any, msgtype: str) -> list[float] | None:
+    """The 6 variances (x y z, rotation about x y z) of an Odometry / PoseWithCovarianceStamped, else None."""
+    if msgtype not in (ODOMETRY, POSE_WITH_COVARIANCE_STAMPED):
+        return None
+    cov = np.asarray(msg.pose.covariance, dtype=np.float64).reshape(-1)
+    if cov.size != 36 or not np.all(np.isfinite(cov)):
+        return None
+    return cov.reshape(6, 6).diagonal().tolist()
 
 
 def _vector(v: Any) -> list[float]:

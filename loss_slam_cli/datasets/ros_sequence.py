@@ -15,18 +15,25 @@ from loss_slam_cli.config import DatasetConfig
 from loss_slam_cli.datasets.intrinsics import GIVEN_INTRINSICS, intrinsics_from_values
 from loss_slam_cli.datasets.message_source import MessageIndex, MessageSource, StampIndexer
 from loss_slam_cli.datasets.ros_messages import (
+    POSE_TYPES,
     TF_MESSAGE,
     TRANSFORM_STAMPED,
     MessageError,
     camera_matrix,
+    distortion,
     decode_depth,
     decode_pose,
     decode_rgb,
+    header_frame,
     header_stamp,
     nanoseconds_to_seconds,
+    pose_covariance,
+    pose_child_frame,
     tf_transforms,
 )
-from loss_slam_cli.datasets.sequence import IndexedSequence, Stream
+from loss_slam_cli.datasets.sequence import IndexedSequence, PoseStream, Stream
+from loss_slam_cli.datasets.tf_tree import TfBuffer, TfError
+from loss_slam_cli.datasets.undistort import Undistorter
 from loss_slam_cli.datasets.sync import associate_one_to_one, poses_at
 from loss_slam_cli.datasets.topic_selection import TopicChoice, choose_topics
 from loss_slam_cli.errors import InputError, UsageError
@@ -41,8 +48,20 @@ def _frames_option(text: str, option: str) -> tuple[str, str]:
     return parts[0], parts[1]
 
 
+REGISTERED_OFFSET, REGISTERED_ANGLE = 0.005, 0.5  # m, deg: frames closer than this count as one camera
+
+
+def _frame_id(msg: Any) -> str:
+    try:
+        return f"frame_id {header_frame(msg) or '(empty)'}"
+    except AttributeError:
+        return "frame_id ?"
+
+
 class RosSequence(IndexedSequence):
     """Frames from the RGB and depth topics of a recording of ROS messages."""
+
+    _undistort: Undistorter | None = None
 
     def __init__(self, source: MessageSource, cfg: DatasetConfig | None = None):
         super().__init__(source.path)
@@ -59,8 +78,10 @@ class RosSequence(IndexedSequence):
         source = self.source
         self.topics: TopicChoice = choose_topics(source, cfg)
         rgb, depth = self.topics.rgb, self.topics.depth
-        pose_topics = {t for t in (self.topics.groundtruth, self.topics.odometry) if t is not None}
-        info_topic = None if cfg.intrinsics else self.topics.camera_info
+        tf_topics = {n for n, t in source.topics.items() if t.msgtype == TF_MESSAGE}
+        pose_topics = {t for t in (self.topics.groundtruth, self.topics.odometry) if t is not None} | tf_topics
+        pose_topics |= {n for n, t in source.topics.items() if t.msgtype in POSE_TYPES}
+        info_topic = self.topics.camera_info
         # One pass over every topic used: images are indexed, the small messages kept raw.
         indexers = {t: StampIndexer(source, t) for t in (rgb, depth)}
         pose_messages: dict[str, list[tuple[int, bytes]]] = {t: [] for t in pose_topics}
@@ -90,19 +111,59 @@ class RosSequence(IndexedSequence):
         self._tolerance = cfg.sync_tolerance
         self._stamps = self._rgb.stamps[pairs[:, 0]]
         self._K, self.intrinsics_source = self._intrinsics(cfg, first_info)
+        self._units_per_metre = cfg.depth_scale or None
+        self._max_depth = cfg.max_depth
+        self.tf = self._tf_buffer({t: pose_messages[t] for t in sorted(tf_topics)})
+        self.pose_streams = {
+            t: self._pose_stream(t, pose_messages[t], "", "pose")
+            for t in sorted(pose_topics - tf_topics) if pose_messages[t]
+        }
         gt, odo = self.topics.groundtruth, self.topics.odometry
         self._groundtruth = self._pose_stream(gt, pose_messages.get(gt, []), cfg.groundtruth_frames, "groundtruth")
+        self.odometry_stream_name = odo or ""
+        if odo in tf_topics and not cfg.odometry_frames:
+            odo = None  # a tf topic as odometry: the TF chain odom -> camera (odometry/tf_chain.py)
+            self.odometry_stream_name = ""
         self._odometry = self._pose_stream(odo, pose_messages.get(odo, []), cfg.odometry_frames, "odometry")
         self._frame_odometry = (
-            poses_at(self._odometry, self._stamps, cfg.sync_tolerance) if self._odometry is not None else None
+            poses_at(self._odometry.trajectory, self._stamps, cfg.sync_tolerance) if self._odometry is not None else None
         )
+        first_rgb = source.first_message(rgb)
+        self.camera_frame = cfg.camera_frame or (header_frame(first_rgb) if first_rgb is not None else "")
         first = self._load(0)
         self._size = (first.rgb.shape[1], first.rgb.shape[0])
 
+    @property
+    def odometry(self) -> Trajectory | None:
+        return self._odometry.trajectory if self._odometry is not None else None
+
+    @property
+    def groundtruth(self) -> Trajectory | None:
+        return self._groundtruth.trajectory if self._groundtruth is not None else None
+
+    @property
+    def odometry_stream(self) -> PoseStream | None:
+        return self._odometry
+
+    def _tf_buffer(self, messages: dict[str, list[tuple[int, bytes]]]) -> TfBuffer:
+        """All transforms of the tf topics; a topic named *tf_static* holds static ones."""
+        buffer = TfBuffer()
+        for topic, raws in messages.items():
+            static = "tf_static" in topic
+            try:
+                for log_ns, raw in raws:
+                    for parent, child, transform in tf_transforms(self.source.decode(topic, raw)):
+                        t, q = decode_pose(transform, TRANSFORM_STAMPED)
+                        stamp = header_stamp(transform)
+                        buffer.add(parent, child, nanoseconds_to_seconds(log_ns) if stamp is None else stamp, t, q, static)
+            except (MessageError, AttributeError) as exc:
+                raise self.source.error(topic, str(exc)) from None
+        return buffer
+
     def _intrinsics(self, cfg: DatasetConfig, first_info: bytes | None) -> tuple[np.ndarray, str]:
-        if cfg.intrinsics:
-            return intrinsics_from_values(cfg.intrinsics), GIVEN_INTRINSICS
         topic = self.topics.camera_info
+        if cfg.intrinsics and (topic is None or first_info is None):
+            return intrinsics_from_values(cfg.intrinsics), GIVEN_INTRINSICS
         if topic is None:
             raise InputError(
                 self.source.path, f"no sensor_msgs/CameraInfo topic for {self.topics.rgb}; pass --intrinsics fx,fy,cx,cy"
@@ -110,11 +171,17 @@ class RosSequence(IndexedSequence):
         if first_info is None:
             raise self.source.error(topic, "has no messages; pass --intrinsics fx,fy,cx,cy")
         try:
-            return camera_matrix(self.source.decode(topic, first_info)), topic
+            info = self.source.decode(topic, first_info)
+            model, coeffs = distortion(info)
+            K, where = (intrinsics_from_values(cfg.intrinsics), GIVEN_INTRINSICS) if cfg.intrinsics else (camera_matrix(info), topic)
+            if np.any(coeffs != 0):
+                self._undistort = Undistorter(model, coeffs, K, int(info.width), int(info.height))
+            return K, where
         except (MessageError, AttributeError, ValueError) as exc:
-            raise self.source.error(topic, str(exc)) from None
+            frame = getattr(getattr(info, "header", None), "frame_id", "?") if "info" in locals() else "?"
+            raise self.source.error(topic, f"frame_id {frame}: {exc}") from None
 
-    def _pose_stream(self, topic: str | None, messages: list[tuple[int, bytes]], frames: str, role: str) -> Trajectory | None:
+    def _pose_stream(self, topic: str | None, messages: list[tuple[int, bytes]], frames: str, role: str) -> PoseStream | None:
         """All poses of an Odometry / PoseStamped / ... topic, or of one parent->child pair of a tf topic."""
         if topic is None:
             return None
@@ -126,6 +193,8 @@ class RosSequence(IndexedSequence):
         option = f"--{role}-frames"
         wanted = _frames_option(frames, option) if frames else None
         seen: set[tuple[str, str]] = set()
+        covariances: list[list[float] | None] = []
+        names: list[tuple[str, str]] = []
 
         def add(stamped: Any, pose_type: str, log_ns: int) -> None:
             t, q = decode_pose(stamped, pose_type)
@@ -133,6 +202,8 @@ class RosSequence(IndexedSequence):
             stamps.append(nanoseconds_to_seconds(log_ns) if stamp is None else stamp)
             positions.append(t)
             quaternions.append(q)
+            covariances.append(pose_covariance(stamped, pose_type))
+            names.append((header_frame(stamped), pose_child_frame(stamped, pose_type)))
 
         try:
             for log_ns, raw in messages:
@@ -153,7 +224,12 @@ class RosSequence(IndexedSequence):
             held = ", ".join(f"{p},{c}" for p, c in sorted(seen))
             raise source.error(topic, f"no {wanted[0]},{wanted[1]} transform (it has: {held})" if wanted else "has no messages")
         order = np.argsort(np.array(stamps), kind="stable")
-        return Trajectory(np.array(stamps)[order], np.array(positions)[order], np.array(quaternions)[order])
+        trajectory = Trajectory(np.array(stamps)[order], np.array(positions)[order], np.array(quaternions)[order])
+        covariance = None
+        if all(c is not None for c in covariances) and any(np.any(c) for c in covariances):
+            covariance = np.array(covariances, dtype=float)[order]
+        parent, child = names[-1]
+        return PoseStream(topic, msgtype if msgtype != TF_MESSAGE else TRANSFORM_STAMPED, trajectory, parent, child, covariance)
 
     def __len__(self) -> int:
         return len(self._stamps)
@@ -164,21 +240,47 @@ class RosSequence(IndexedSequence):
         source = self.source
         rgb_msg = source.message_at(rgb_topic, int(self._rgb.log_ns[i]), int(self._rgb.ordinal[i]))
         depth_msg = source.message_at(depth_topic, int(self._depth.log_ns[j]), int(self._depth.ordinal[j]))
+        where = f"frame {index}, stamp {self._rgb.stamps[i]:.6f}"
         try:
             rgb = decode_rgb(rgb_msg, source.topics[rgb_topic].msgtype)
         except (MessageError, AttributeError) as exc:
-            raise source.error(rgb_topic, str(exc)) from None
+            raise source.error(rgb_topic, f"{exc} ({where}, {_frame_id(rgb_msg)})") from None
         try:
-            depth = decode_depth(depth_msg, source.topics[depth_topic].msgtype)
+            depth = decode_depth(depth_msg, source.topics[depth_topic].msgtype, self._units_per_metre)
         except (MessageError, AttributeError) as exc:
-            raise source.error(depth_topic, str(exc)) from None
+            raise source.error(depth_topic, f"{exc} ({where}, {_frame_id(depth_msg)})") from None
         if depth.shape != rgb.shape[:2]:
             raise InputError(
                 source.path,
-                f"depth topic {depth_topic} is {depth.shape[1]}x{depth.shape[0]} but RGB topic {rgb_topic} is "
-                f"{rgb.shape[1]}x{rgb.shape[0]}: the depth must be registered to the RGB camera",
+                f"depth topic {depth_topic} ({_frame_id(depth_msg)}) is {depth.shape[1]}x{depth.shape[0]} but RGB "
+                f"topic {rgb_topic} ({_frame_id(rgb_msg)}) is {rgb.shape[1]}x{rgb.shape[0]}: the depth is not "
+                "registered to the colour camera (use the driver's registered depth, e.g. "
+                "/camera/aligned_depth_to_color/image_raw or depth_registered)",
             )
+        if self._undistort is not None:
+            rgb, depth = self._undistort.rgb(rgb), self._undistort.depth(depth)
+        if index == 0:
+            self._check_registered(header_frame(rgb_msg), header_frame(depth_msg), float(self._rgb.stamps[i]))
         return self._frame(index, rgb, depth)
+
+    def _check_registered(self, rgb_frame: str, depth_frame: str, stamp: float) -> None:
+        """Depth in another optical frame than colour, the two apart in the TF tree: not registered, an error."""
+        tf = self.tf
+        if rgb_frame == depth_frame or not tf or not (tf.has_frame(rgb_frame) and tf.has_frame(depth_frame)):
+            return
+        try:
+            T = tf.lookup(rgb_frame, depth_frame, stamp)
+        except TfError:
+            return
+        angle = float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0))))
+        offset = float(np.linalg.norm(T[:3, 3]))
+        if offset > REGISTERED_OFFSET or angle > REGISTERED_ANGLE:
+            raise InputError(
+                self.source.path,
+                f"depth topic {self.topics.depth} (frame {depth_frame}) is not registered to the colour topic "
+                f"{self.topics.rgb} (frame {rgb_frame}): the TF tree puts them {offset * 100:.1f} cm / {angle:.1f} deg "
+                "apart; record the driver's registered depth (depth_registered, aligned_depth_to_color)",
+            )
 
     def streams(self) -> list[Stream]:
         roles: dict[str, list[str]] = {}

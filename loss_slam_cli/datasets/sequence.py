@@ -15,9 +15,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from loss_slam_cli.datasets.depth_units import DEFAULT_MAX_DEPTH, clean_depth
 from loss_slam_cli.datasets.intrinsics import describe_intrinsics
 
 if TYPE_CHECKING:  # kept out of the import path of `loss-slam info` errors (scipy is slow to import)
+    from loss_slam_cli.datasets.tf_tree import TfBuffer
     from loss_slam_cli.frame import Frame
     from loss_slam_cli.trajectory import Trajectory
 
@@ -30,6 +32,18 @@ class Stream:
     type: str
     count: int | None
     role: str = ""  # rgb | depth | camera_info | odometry | groundtruth, "+"-joined; "" = unused
+
+
+@dataclass(frozen=True)
+class PoseStream:
+    """The poses of one pose topic (Odometry, PoseStamped, ...): which frame they move, in which frame."""
+
+    topic: str
+    msgtype: str
+    trajectory: Trajectory  # T_parent_child at each message stamp
+    parent_frame: str  # header.frame_id
+    child_frame: str  # Odometry / TransformStamped child_frame_id; "" where the message names none
+    covariance: np.ndarray | None = None  # (N,6) variances x y z rx ry rz; None where unset (all zero)
 
 
 class Sequence(abc.ABC):
@@ -89,6 +103,10 @@ class Sequence(abc.ABC):
         return None
 
     intrinsics_source: str = ""
+    camera_frame: str = ""  # the images' header frame_id ("" where the source has no frames, e.g. TUM)
+    tf: TfBuffer | None = None  # the recording's /tf and /tf_static
+    pose_streams: dict[str, PoseStream] = {}  # every pose topic, by name
+    odometry_stream_name: str = ""  # the pose topic chosen as odometry (sequence.odometry)
 
     def streams(self) -> list[Stream]:
         """The inputs the reader saw, for `describe()`."""
@@ -157,12 +175,13 @@ class IndexedSequence(Sequence):
     _groundtruth: Trajectory | None = None
     _odometry: Trajectory | None = None
     _frame_odometry: np.ndarray | None = None  # (N,4,4) odometry at each frame's stamp
+    _max_depth: float = DEFAULT_MAX_DEPTH
 
     def _frame(self, index: int, rgb: np.ndarray, depth: np.ndarray) -> Frame:
         from loss_slam_cli.frame import Frame
 
         odometry = self._frame_odometry[index] if self._frame_odometry is not None else None
-        return Frame(float(self._stamps[index]), rgb, depth, self._K.copy(), odometry)
+        return Frame(float(self._stamps[index]), rgb, clean_depth(depth, self._max_depth), self._K.copy(), odometry)
 
     @property
     def timestamps(self) -> np.ndarray:

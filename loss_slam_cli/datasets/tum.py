@@ -84,8 +84,8 @@ def read_rgb_png(path: Path) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
-def read_depth_png(path: Path) -> np.ndarray:
-    """Depth in metres (float32), NaN where the PNG holds 0."""
+def read_depth_png(path: Path, units_per_metre: float = TUM_UNITS_PER_METRE) -> np.ndarray:
+    """Depth in metres (float32), NaN where the PNG holds 0 or 65535."""
     import cv2
 
     raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -94,7 +94,7 @@ def read_depth_png(path: Path) -> np.ndarray:
     if raw.dtype != np.uint16 or raw.ndim != 2:
         channels = 1 if raw.ndim == 2 else raw.shape[2]
         raise InputError(path, f"depth PNG must be 16-bit single-channel (metres x 5000), got {raw.dtype} with {channels} channel(s)")
-    return depth_from_units(raw, TUM_UNITS_PER_METRE)
+    return depth_from_units(raw, units_per_metre)
 
 
 def _intrinsics(folder: Path, cfg: DatasetConfig) -> tuple[np.ndarray, str]:
@@ -145,6 +145,8 @@ class TumSequence(IndexedSequence):
             poses_at(self._odometry, self._stamps, cfg.sync_tolerance) if self._odometry is not None else None
         )
         self._K, self.intrinsics_source = _intrinsics(folder, cfg)
+        self._units_per_metre = cfg.depth_scale or TUM_UNITS_PER_METRE
+        self._max_depth = cfg.max_depth
         first = self._load(0)
         self._size = (first.rgb.shape[1], first.rgb.shape[0])
 
@@ -153,7 +155,7 @@ class TumSequence(IndexedSequence):
 
     def _load(self, index: int) -> Frame:
         rgb = read_rgb_png(self._rgb[index])
-        depth = read_depth_png(self._depth[index])
+        depth = read_depth_png(self._depth[index], self._units_per_metre)
         if depth.shape != rgb.shape[:2]:
             raise InputError(
                 self._depth[index],
