@@ -191,6 +191,8 @@ class SimConfig:
     camera_height: float = 0.7  # m
     image_noise: float = 2.0  # std of the RGB noise, 8-bit levels
     max_range: float = 6.0  # m; depth farther than this is a hole
+    rate: float = 5.0  # frames per second; above 5 Hz oracle detections and masks are written at 5 Hz keyframes
+    robot: str = ""  # bags as a robot records them: "" (camera poses) | tf (odom -> base_link on /tf) | odometry
 
 
 @dataclass

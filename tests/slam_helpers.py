@@ -14,7 +14,7 @@ from loss_slam_cli.sim.path import camera_pose, keyframe_stamps
 from loss_slam_cli.sim.render import default_intrinsics
 from loss_slam_cli.sim.world import SimObject, make_world
 from loss_slam_cli.slam.keyframe_loop import SlamParams, SlamResult, run_keyframe_loop
-from loss_slam_cli.slam.odometry_source import KeyframeOdometry, OdometrySpec, keyframe_odometry
+from loss_slam_cli.odometry.keyframes import KeyframeOdometry, OdometrySpec, keyframe_odometry
 from loss_slam_cli.slam.run import slam_params
 from loss_slam_cli.trajectory import Trajectory
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from loss_slam_cli.sim.noisy_odometry import add_odometry_noise
+from loss_slam_cli.odometry.noisy_gt import add_odometry_noise
 from loss_slam_cli.sim.path import loop_trajectory
 from loss_slam_cli.transforms import invert
 

@@ -13,7 +13,7 @@ from loss_slam_cli.sim.generate import render_params, robot_trajectory, world_do
 from loss_slam_cli.sim.keyframes import render_keyframe
 from loss_slam_cli.sim.render import cast, default_intrinsics
 from loss_slam_cli.sim.world import make_world
-from loss_slam_cli.sim.noisy_odometry import add_odometry_noise
+from loss_slam_cli.odometry.noisy_gt import add_odometry_noise
 from loss_slam_cli.trajectory import read_tum
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "sim_room"

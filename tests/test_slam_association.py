@@ -6,7 +6,7 @@ import pytest
 from loss_slam_cli.errors import UsageError
 from loss_slam_cli.slam.association import GateCounts, Hypothesis, exclusive_assignment
 from loss_slam_cli.slam.da_quality import association_quality
-from loss_slam_cli.slam.odometry_source import odometry_at_keyframes, parse_odometry_spec
+from loss_slam_cli.odometry.keyframes import odometry_at_keyframes, parse_odometry_spec
 from loss_slam_cli.slam.spatial_index import SpatialGrid
 from loss_slam_cli.trajectory import Trajectory
 

@@ -10,7 +10,7 @@ from loss_slam_cli.errors import OptimizationError
 from loss_slam_cli.slam.accuracy import ape_rmse
 from loss_slam_cli.slam.da_quality import association_quality
 from loss_slam_cli.slam.graph import IncrementalGraph
-from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry
+from loss_slam_cli.odometry.keyframes import OdometrySpec, keyframe_odometry
 from slam_helpers import corridor, landmark_of, loop_world, noisy_odometry, obj, run
 
 

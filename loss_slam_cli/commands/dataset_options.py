@@ -37,8 +37,24 @@ DATASET_OPTIONS: dict[str, tuple[type, Any]] = {
     "groundtruth_frames": (str, typer.Option("--groundtruth-frames", help="PARENT,CHILD transform when --groundtruth-topic is a tf topic.", rich_help_panel=PANEL)),
     "sync_tolerance": (float, typer.Option("--sync-tolerance", help=f"Max RGB<->depth (and odometry) stamp difference in seconds (default {DatasetConfig().sync_tolerance}).", rich_help_panel=PANEL)),
     "intrinsics": (str, typer.Option("--intrinsics", help="fx,fy,cx,cy in pixels; wins over calibration files and CameraInfo.", rich_help_panel=PANEL)),
+    "depth_scale": (float, typer.Option("--depth-scale", help="Stored depth units per metre (default from the encoding: 16UC1 1000, TUM PNG 5000, 32FC1 1).", rich_help_panel=PANEL)),
+    "max_depth": (float, typer.Option("--max-depth", help=f"Depth beyond this many metres is no reading, in every stage (default {DatasetConfig().max_depth:g}).", rich_help_panel=PANEL)),
+    "odom_frame": (str, typer.Option("--odom-frame", help="TF odometry frame: odometry is the TF chain from it to the camera frame (default odom).", rich_help_panel=PANEL)),
+    "camera_frame": (str, typer.Option("--camera-frame", help="The camera's TF frame (default: the RGB images' header frame_id).", rich_help_panel=PANEL)),
+    "extrinsics": (str, typer.Option("--extrinsics", help="T_base_cam x,y,z,qx,qy,qz,qw: camera pose in the frame an odometry topic moves (default: from the TF tree).", rich_help_panel=PANEL)),
     "typestore": (str, typer.Option("--typestore", help="ROS2 bags without embedded types: e.g. ROS2_HUMBLE, ROS2_JAZZY (default: the bag's ros_distro).", rich_help_panel=PANEL)),
 }
+
+
+def _extrinsics_option(text: str) -> list[float]:
+    from loss_slam_cli.odometry.pose_topic import extrinsics_matrix
+
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",") if v]
+        extrinsics_matrix(values)
+    except ValueError as exc:
+        raise UsageError(f"--extrinsics {text!r}: {exc} (T_base_cam, e.g. 0.1,0,0.3,-0.5,0.5,-0.5,0.5)") from None
+    return values
 
 
 def dataset_config(base: DatasetConfig, **flags: Any) -> DatasetConfig:
@@ -53,6 +69,12 @@ def dataset_config(base: DatasetConfig, **flags: Any) -> DatasetConfig:
         raise UsageError(f"--format {flags['format']}: unknown format (known: {', '.join(FORMATS)})")
     if flags.get("sync_tolerance") is not None and not flags["sync_tolerance"] > 0:
         raise UsageError(f"--sync-tolerance {flags['sync_tolerance']}: must be > 0 seconds")
+    if flags.get("max_depth") is not None and not flags["max_depth"] > 0:
+        raise UsageError(f"--max-depth {flags['max_depth']}: must be > 0 metres")
+    if flags.get("depth_scale") is not None and not flags["depth_scale"] >= 0:
+        raise UsageError(f"--depth-scale {flags['depth_scale']}: must be > 0 units per metre (0 = from the encoding)")
+    if flags.get("extrinsics") is not None:
+        flags["extrinsics"] = _extrinsics_option(flags["extrinsics"])
     if flags.get("intrinsics") is not None:
         flags["intrinsics"] = parse_intrinsics_option(flags["intrinsics"])
     return override(base, **flags)

@@ -30,7 +30,10 @@ def clean_depth(depth: np.ndarray, max_depth: float) -> np.ndarray:
 
 
 def depth_to_units(depth: np.ndarray, units_per_metre: float) -> np.ndarray:
-    """uint16 round(depth x units_per_metre); NaN, <= 0 and values beyond the uint16 range become 0."""
-    scaled = np.round(np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0) * units_per_metre)
+    """uint16 round(depth x units_per_metre); NaN, <= 0 and values beyond the uint16 range become 0,
+    +inf becomes 65535 (a driver's "too far")."""
+    depth = np.asarray(depth, dtype=np.float64)
+    scaled = np.round(np.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0) * units_per_metre)
     scaled[(scaled <= 0) | (scaled > 65535)] = 0
+    scaled[np.isposinf(depth)] = UINT16_NO_READING
     return scaled.astype(np.uint16)

@@ -52,18 +52,19 @@ class _Edge:
             self._arrays = (t[order], np.asarray(self.translations, dtype=float)[order], q)
         return self._arrays
 
-    def at(self, stamps: np.ndarray, end_tolerance: float, max_gap: float) -> np.ndarray:
-        """(N,4,4) T_parent_child at the stamps; TfError naming the first stamp it cannot serve."""
+    def at(self, stamps: np.ndarray, end_tolerance: float, max_gap: float, strict: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(N,4,4) T_parent_child at the stamps and which were served; strict: TfError naming the first
+        stamp it cannot serve."""
         t, p, q = self.arrays()
         if self.static:
-            return np.repeat(tq_to_poses(p[-1:], q[-1:]), len(stamps), axis=0)
+            return np.repeat(tq_to_poses(p[-1:], q[-1:]), len(stamps), axis=0), np.ones(len(stamps), dtype=bool)
         k = np.searchsorted(t, stamps, side="right")
         lo, hi = np.clip(k - 1, 0, len(t) - 1), np.clip(k, 0, len(t) - 1)
         before = stamps < t[0] - end_tolerance
         after = stamps > t[-1] + end_tolerance
         gap = (t[hi] - t[lo] > max_gap) & (k > 0) & (k < len(t))
         bad = before | after | gap
-        if bad.any():
+        if bad.any() and strict:
             i = int(np.argmax(bad))
             why = (f"lies inside a {t[hi[i]] - t[lo[i]]:.3f} s gap between samples (more than {max_gap:g} s)"
                    if gap[i] else f"is outside the buffer [{t[0]:.6f}, {t[-1]:.6f}]")
@@ -71,7 +72,7 @@ class _Edge:
         span = t[hi] - t[lo]
         w = np.where(span > 0, (stamps - t[lo]) / np.where(span > 0, span, 1.0), 0.0).clip(0.0, 1.0)
         translation = p[lo] + w[:, None] * (p[hi] - p[lo])
-        return tq_to_poses(translation, _slerp(q[lo], q[hi], w))
+        return tq_to_poses(translation, _slerp(q[lo], q[hi], w)), ~bad
 
 
 def _slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -147,20 +148,28 @@ class TfBuffer:
             )
         return up_source[: up_source.index(common) + 1], up_target[: up_target.index(common) + 1]
 
-    def _to_ancestor(self, path: list[str], stamps: np.ndarray) -> np.ndarray:
-        """T_ancestor_frame along `path` (frame first, ancestor last) at each stamp."""
+    def _to_ancestor(self, path: list[str], stamps: np.ndarray, strict: bool) -> tuple[np.ndarray, np.ndarray]:
+        """T_ancestor_frame along `path` (frame first, ancestor last) at each stamp, and which were served."""
         T = np.tile(np.eye(4), (len(stamps), 1, 1))
+        ok = np.ones(len(stamps), dtype=bool)
         for child in path[:-1]:
-            T = self._edges[child].at(stamps, self.end_tolerance, self.max_gap) @ T
-        return T
+            edge, served = self._edges[child].at(stamps, self.end_tolerance, self.max_gap, strict)
+            T, ok = edge @ T, ok & served
+        return T, ok
 
     def lookup(self, target: str, source: str, stamps: np.ndarray | float) -> np.ndarray:
-        """T_target_source at each stamp ((N,4,4), or (4,4) for a scalar stamp)."""
+        """T_target_source at each stamp ((N,4,4), or (4,4) for a scalar stamp); TfError past the buffer."""
         scalar = np.ndim(stamps) == 0
-        t = np.atleast_1d(np.asarray(stamps, dtype=float))
-        up_source, up_target = self.chain(target, source)
-        T = invert(self._to_ancestor(up_target, t)) @ self._to_ancestor(up_source, t)
+        T, _ = self.lookup_where(target, source, np.atleast_1d(np.asarray(stamps, dtype=float)), strict=True)
         return T[0] if scalar else T
+
+    def lookup_where(self, target: str, source: str, stamps: np.ndarray, strict: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(N,4,4) T_target_source and a mask of the stamps the buffer serves (the others are undefined)."""
+        t = np.asarray(stamps, dtype=float)
+        up_source, up_target = self.chain(target, source)
+        T_target, ok_target = self._to_ancestor(up_target, t, strict)
+        T_source, ok_source = self._to_ancestor(up_source, t, strict)
+        return invert(T_target) @ T_source, ok_target & ok_source
 
     def is_static(self, target: str, source: str) -> bool:
         up_source, up_target = self.chain(target, source)

@@ -10,8 +10,9 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +49,16 @@ CAMERA_FRAME = "camera_rgb_optical_frame"
 ODOM_FRAME, BODY_FRAME, WORLD_FRAME = "odom", "base_link", "world"
 
 
+@dataclass(frozen=True)
+class TransformStream:
+    """T_parent_child over time, written on /tf (dynamic: one message per sample) or once on /tf_static."""
+
+    parent: str
+    child: str
+    trajectory: Trajectory
+    static: bool = False
+
+
 def write_sequence(
     out: Path,
     frames: Iterable[Frame],
@@ -61,14 +72,20 @@ def write_sequence(
     depth_encoding: str = "32FC1",
     odometry_type: str = "odometry",
     overwrite: bool = False,
+    camera_frame: str = "",
+    odometry_child: str = "",
+    transforms: Sequence[TransformStream] = (),
 ) -> Path:
     """Write `frames` to `out` as `fmt` (tum | rosbag1 | rosbag2 | rosbag2-mcap | mcap); returns `out`.
 
     `odometry` is written as the source odometry; without it, the frames' own `odometry` poses are.
     Bag/MCAP options: `topics` overrides DEFAULT_TOPICS by role (rgb, depth, camera_info, odometry,
     groundtruth); `rgb_encoding` rgb8 | bgr8 | mono8 | jpeg | png (CompressedImage);
-    `depth_encoding` 32FC1 (exact) | 16UC1 (mm) | compressedDepth; `odometry_type` odometry
-    (nav_msgs/Odometry) | pose (PoseStamped) | tf (tf2_msgs/TFMessage odom -> base_link on /tf).
+    `depth_encoding` 32FC1 (exact) | 16UC1 (mm; +inf written as 65535) | compressedDepth; `odometry_type`
+    odometry (nav_msgs/Odometry) | pose (PoseStamped) | tf (tf2_msgs/TFMessage odom -> base_link on /tf).
+    `camera_frame` is the images' frame_id (default camera_rgb_optical_frame), `odometry_child` the frame
+    the odometry moves (default: the camera frame, as the poses are the camera's); `transforms` adds /tf
+    and /tf_static streams (a robot's TF tree).
     """
     out = Path(out)
     if fmt not in WRITE_FORMATS:
@@ -84,8 +101,10 @@ def write_sequence(
             _write_tum(target, checked, K, groundtruth, odometry)
         else:
             names = _topic_names(topics, rgb_encoding, depth_encoding, odometry_type)
+            frames_ids = (camera_frame or CAMERA_FRAME, odometry_child or camera_frame or CAMERA_FRAME)
             with message_writer(target, fmt) as add:
-                _write_messages(add, checked, K, groundtruth, odometry, names, rgb_encoding, depth_encoding, odometry_type)
+                _write_messages(add, checked, K, groundtruth, odometry, names, rgb_encoding, depth_encoding, odometry_type,
+                                frames_ids, transforms)
     return out
 
 
@@ -190,24 +209,24 @@ def _topic_names(topics: dict[str, str] | None, rgb_encoding: str, depth_encodin
     return names
 
 
-def _rgb_message(t: float, rgb: np.ndarray, encoding: str) -> tuple[str, dict[str, Any]]:
+def _rgb_message(t: float, rgb: np.ndarray, encoding: str, frame: str) -> tuple[str, dict[str, Any]]:
     if encoding in ("jpeg", "png"):
-        return rm.COMPRESSED_IMAGE, rm.compressed_image_fields(t, CAMERA_FRAME, rgb, encoding)
-    return rm.IMAGE, rm.image_fields(t, CAMERA_FRAME, rgb, encoding)
+        return rm.COMPRESSED_IMAGE, rm.compressed_image_fields(t, frame, rgb, encoding)
+    return rm.IMAGE, rm.image_fields(t, frame, rgb, encoding)
 
 
-def _depth_message(t: float, depth: np.ndarray, encoding: str) -> tuple[str, dict[str, Any]]:
+def _depth_message(t: float, depth: np.ndarray, encoding: str, frame: str) -> tuple[str, dict[str, Any]]:
     if encoding == "compressedDepth":
-        return rm.COMPRESSED_IMAGE, rm.compressed_depth_fields(t, CAMERA_FRAME, depth)
-    return rm.IMAGE, rm.depth_image_fields(t, CAMERA_FRAME, depth, encoding)
+        return rm.COMPRESSED_IMAGE, rm.compressed_depth_fields(t, frame, depth)
+    return rm.IMAGE, rm.depth_image_fields(t, frame, depth, encoding)
 
 
-def _odometry_message(t: float, T: np.ndarray, odometry_type: str) -> tuple[str, dict[str, Any]]:
+def _odometry_message(t: float, T: np.ndarray, odometry_type: str, child: str) -> tuple[str, dict[str, Any]]:
     if odometry_type == "tf":
         return rm.TF_MESSAGE, rm.tf_message_fields(t, ODOM_FRAME, BODY_FRAME, T)
     if odometry_type == "pose":
         return rm.POSE_STAMPED, rm.pose_stamped_fields(t, ODOM_FRAME, T)
-    return rm.ODOMETRY, rm.odometry_fields(t, ODOM_FRAME, BODY_FRAME, T)
+    return rm.ODOMETRY, rm.odometry_fields(t, ODOM_FRAME, child, T)
 
 
 class _PoseStream:
@@ -225,25 +244,38 @@ class _PoseStream:
             self.next += 1
 
 
+def _transform_stream(stream: TransformStream, first_stamp: float) -> _PoseStream:
+    """/tf samples, or the first sample once on /tf_static at the first frame's stamp."""
+    trajectory = stream.trajectory
+    if stream.static:
+        trajectory = Trajectory(np.array([first_stamp]), trajectory.positions[:1], trajectory.quaternions[:1])
+    make = lambda t, T: (rm.TF_MESSAGE, rm.tf_message_fields(t, stream.parent, stream.child, T))  # noqa: E731
+    return _PoseStream("/tf_static" if stream.static else "/tf", make, trajectory)
+
+
 def _write_messages(add: AddMessage, frames: Iterable[Frame], K: np.ndarray, groundtruth: Trajectory | None,
                     odometry: Trajectory | None, topics: dict[str, str], rgb_encoding: str, depth_encoding: str,
-                    odometry_type: str) -> None:
+                    odometry_type: str, frame_ids: tuple[str, str] = (CAMERA_FRAME, CAMERA_FRAME),
+                    transforms: Sequence[TransformStream] = ()) -> None:
     """All messages in stamp order: pose samples up to each frame's stamp, then the frame's messages."""
+    camera, child = frame_ids
     streams = []
     if groundtruth is not None:
         streams.append(_PoseStream(topics["groundtruth"], lambda t, T: (rm.POSE_STAMPED, rm.pose_stamped_fields(t, WORLD_FRAME, T)), groundtruth))
     if odometry is not None:
-        streams.append(_PoseStream(topics["odometry"], lambda t, T: _odometry_message(t, T, odometry_type), odometry))
+        streams.append(_PoseStream(topics["odometry"], lambda t, T: _odometry_message(t, T, odometry_type, child), odometry))
     for frame in frames:
         t = frame.timestamp
+        if transforms and not any(s.topic.startswith("/tf") for s in streams):
+            streams.extend(_transform_stream(s, t) for s in transforms)
         for stream in streams:
             stream.write_until(add, t)
         height, width = frame.rgb.shape[:2]
-        add(topics["camera_info"], rm.CAMERA_INFO, rm.camera_info_fields(t, CAMERA_FRAME, K, width, height), t)
-        add(topics["rgb"], *_rgb_message(t, frame.rgb, rgb_encoding), t)
-        add(topics["depth"], *_depth_message(t, frame.depth, depth_encoding), t)
+        add(topics["camera_info"], rm.CAMERA_INFO, rm.camera_info_fields(t, camera, K, width, height), t)
+        add(topics["rgb"], *_rgb_message(t, frame.rgb, rgb_encoding, camera), t)
+        add(topics["depth"], *_depth_message(t, frame.depth, depth_encoding, camera), t)
         if odometry is None and frame.odometry is not None:
-            add(topics["odometry"], *_odometry_message(t, np.asarray(frame.odometry), odometry_type), t)
+            add(topics["odometry"], *_odometry_message(t, np.asarray(frame.odometry), odometry_type, child), t)
     for stream in streams:
         stream.write_until(add, np.inf)
 

@@ -33,7 +33,7 @@ from loss_slam_cli.config import SimConfig
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.sim.keyframes import render_keyframes
-from loss_slam_cli.sim.noisy_odometry import add_odometry_noise
+from loss_slam_cli.odometry.noisy_gt import add_odometry_noise
 from loss_slam_cli.sim.path import loop_trajectory
 from loss_slam_cli.sim.render import RenderParams, default_intrinsics
 from loss_slam_cli.sim.world import World, make_world
@@ -60,7 +60,23 @@ class SimResult:
     visible_objects: int
 
 
+ROBOT_LAYOUTS = ("", "tf", "odometry")
+TF_RATE = 50.0  # Hz of odom -> base_link in robot bags
+NEW_OPTIONS = {"rate": 5.0, "robot": ""}  # recorded in objects.json only when not at these values
+
+
+def keyframe_every(cfg: SimConfig) -> int:
+    """Frames per 5 Hz keyframe (oracle detections and masks are written at keyframes)."""
+    return max(1, int(round(cfg.rate / 5.0)))
+
+
 def check_options(cfg: SimConfig) -> None:
+    if not 1.0 <= cfg.rate <= 120.0 or abs(cfg.rate / keyframe_every(cfg) - 5.0) > 1e-9 and cfg.rate > 5.0:
+        raise UsageError(f"--rate must be 1..5 Hz or a multiple of 5 Hz up to 120 (got {cfg.rate:g})")
+    if cfg.robot not in ROBOT_LAYOUTS:
+        raise UsageError(f"--robot must be tf or odometry (got {cfg.robot!r})")
+    if cfg.robot and cfg.format == "tum":
+        raise UsageError("--robot needs a bag or MCAP --format (a TUM folder has no TF tree)")
     if cfg.format not in FORMATS:
         raise UsageError(f"--format must be one of {', '.join(FORMATS)} (got {cfg.format!r})")
     if cfg.frames < 2:
@@ -121,20 +137,37 @@ class MaskFolder:
 
 def robot_trajectory(world: World, cfg: SimConfig) -> Trajectory:
     """The ground-truth keyframe poses of the camera for this world and these options."""
+    return _drive(world, cfg, cfg.frames, cfg.rate)
+
+
+def _drive(world: World, cfg: SimConfig, frames: int, rate: float) -> Trajectory:
+    """The same drive (path and speed) sampled with `frames` poses at `rate` Hz."""
     phase = float(np.random.default_rng((world.seed, 0x9A7)).uniform(0.0, 2 * np.pi))
-    return loop_trajectory(cfg.frames, cfg.loops, axes=world.loop, height=cfg.camera_height, weave_phase=phase)
+    return loop_trajectory(frames, cfg.loops, axes=world.loop, height=cfg.camera_height, rate=rate, weave_phase=phase)
 
 
 def render_frames(world: World, gt: Trajectory, K: np.ndarray, cfg: SimConfig, masks_dir: Path | None,
                   progress: Progress | None = None) -> Iterator[Frame]:
-    """Render keyframe after keyframe (lazily); writes each instance mask into masks_dir as it goes."""
+    """Render frame after frame (lazily); writes each keyframe's instance mask into masks_dir as it goes."""
     views = render_keyframes(world, gt.poses(), K, cfg.width, cfg.height, cfg.seed, render_params(cfg))
+    every = keyframe_every(cfg)
     for i, (t, (rgb, depth, ids)) in enumerate(zip(gt.timestamps, views)):
-        if masks_dir is not None:
-            (masks_dir / mask_file(i)).write_bytes(_png(ids))
+        if masks_dir is not None and i % every == 0:
+            (masks_dir / mask_file(i // every)).write_bytes(_png(ids))
         if progress:
             progress("render", i + 1, len(gt))
+        if cfg.robot:
+            depth = _driver_holes(depth)
         yield Frame(float(t), rgb, depth, K.copy())
+
+
+def _driver_holes(depth: np.ndarray) -> np.ndarray:
+    """Holes as a depth driver writes them: 65535 ("too far", +inf here) in the upper half, 0 below."""
+    out = depth.copy()
+    upper = np.zeros(depth.shape, dtype=bool)
+    upper[: depth.shape[0] // 2] = True
+    out[np.isnan(depth) & upper] = np.inf
+    return out
 
 
 def world_document(world: World, cfg: SimConfig, K: np.ndarray, gt: Trajectory) -> dict:
@@ -151,13 +184,15 @@ def world_document(world: World, cfg: SimConfig, K: np.ndarray, gt: Trajectory) 
         "path": SEQUENCE_NAMES[cfg.format],
         "frames": len(gt),
         "loops": cfg.loops,
-        "rate_hz": 5.0,
+        "rate_hz": cfg.rate,
         "first_stamp": round(float(gt.timestamps[0]), 6),
     }
+    if keyframe_every(cfg) > 1:
+        doc["sequence"]["keyframe_every"] = keyframe_every(cfg)
     doc["odometry"] = {"file": ODOMETRY_FILE, "multiplier": cfg.odom_noise, "base_std": 0.001, "seed": cfg.seed,
                        "protocol": "noisy keyframe steps, see loss_slam_cli/sim/noisy_odometry.py"}
     doc["render"] = asdict(render_params(cfg))
-    doc["options"] = asdict(cfg)
+    doc["options"] = {k: v for k, v in asdict(cfg).items() if k not in NEW_OPTIONS or v != NEW_OPTIONS[k]}
     return doc
 
 
@@ -177,9 +212,28 @@ def _replace(built: Path, out: Path, stage: Path) -> None:
     built.rename(out)
 
 
+def _write(sequence: Path, frames: Iterator[Frame], world: World, cfg: SimConfig, K: np.ndarray, gt: Trajectory,
+           odometry: Trajectory) -> None:
+    """The dataset: camera poses as odometry, or (cfg.robot) a robot's recording with its TF tree."""
+    from loss_slam_cli.datasets.write import write_sequence
+
+    if not cfg.robot:
+        write_sequence(sequence, frames, cfg.format, K, groundtruth=gt, odometry=odometry)
+        return
+    from loss_slam_cli.sim import robot
+
+    dense = _drive(world, cfg, int(round(cfg.frames * TF_RATE / cfg.rate)), TF_RATE)
+    transforms, base_odometry = robot.robot_transforms(dense, cfg.camera_height, cfg.odom_noise, cfg.seed, TF_RATE)
+    options = dict(rgb_encoding="jpeg", depth_encoding="16UC1", camera_frame=robot.OPTICAL)
+    if cfg.robot == "tf":
+        write_sequence(sequence, frames, cfg.format, K, groundtruth=gt, transforms=transforms, **options)
+    else:  # nav_msgs/Odometry of the base on /odom, the mounting on /tf_static
+        write_sequence(sequence, frames, cfg.format, K, groundtruth=gt, odometry=base_odometry,
+                       odometry_child=robot.BASE, transforms=transforms[1:], **options)
+
+
 def generate(out: str | Path, cfg: SimConfig, force: bool = False, progress: Progress | None = None) -> SimResult:
     """Make the world `cfg.seed` and write everything listed in the module docstring into `out`."""
-    from loss_slam_cli.datasets.write import write_sequence
     from loss_slam_cli.detections import write_detections
     from loss_slam_cli.sim.oracle import DEFAULT_LATENT_DIM, oracle_detections, oracle_header
 
@@ -188,7 +242,9 @@ def generate(out: str | Path, cfg: SimConfig, force: bool = False, progress: Pro
     world = make_world(cfg.seed, cfg.objects)
     gt = robot_trajectory(world, cfg)
     K = default_intrinsics(cfg.width, cfg.height)
-    odometry = add_odometry_noise(gt, cfg.odom_noise, seed=cfg.seed)
+    keyframes = gt.subset(np.arange(0, len(gt), keyframe_every(cfg)))
+    odometry = add_odometry_noise(gt, cfg.odom_noise, seed=cfg.seed) if cfg.rate == 5.0 else \
+        add_odometry_noise(gt, cfg.odom_noise, seed=cfg.seed, base_std=0.001 / np.sqrt(keyframe_every(cfg)))
     stage = _stage(out, force)
     try:
         root = stage / "world"
@@ -201,7 +257,7 @@ def generate(out: str | Path, cfg: SimConfig, force: bool = False, progress: Pro
             sequence = root / SEQUENCE_NAMES[cfg.format]
         masks_dir.mkdir()
         frames = render_frames(world, gt, K, cfg, masks_dir, progress)
-        write_sequence(sequence, frames, cfg.format, K, groundtruth=gt, odometry=odometry)
+        _write(sequence, frames, world, cfg, K, gt, odometry)
         if cfg.format == "tum":
             masks_dir.rename(root / MASKS_DIR)
         write_tum(root / GROUNDTRUTH_FILE, gt, header="ground truth: T_world_camera (camera optical frame), loss-slam sim")
@@ -209,14 +265,14 @@ def generate(out: str | Path, cfg: SimConfig, force: bool = False, progress: Pro
                   header=f"noisy odometry: keyframe steps + N(0, (0.001 x {cfg.odom_noise:g})^2) per axis, seed {cfg.seed}")
         (root / MASKS_LIST).write_text(
             "# instance masks: uint16, 0 = room, else the object id in objects.json\n# timestamp filename\n"
-            + "".join(f"{t:.6f} {mask_name(i)}\n" for i, t in enumerate(gt.timestamps)),
+            + "".join(f"{t:.6f} {mask_name(i)}\n" for i, t in enumerate(keyframes.timestamps)),
             encoding="utf-8",
         )
         (root / WORLD_FILE).write_text(json.dumps(world_document(world, cfg, K, gt), indent=1) + "\n", encoding="utf-8")
         if progress:
             progress("oracle", 0, 1)
-        detections = oracle_detections(world.objects, gt.timestamps, gt.poses(), K, (cfg.width, cfg.height),
-                                       seed=cfg.seed, visibility=MaskFolder(root, len(gt)))
+        detections = oracle_detections(world.objects, keyframes.timestamps, keyframes.poses(), K, (cfg.width, cfg.height),
+                                       seed=cfg.seed, visibility=MaskFolder(root, len(keyframes)))
         write_detections(root / ORACLE_FILE, detections, DEFAULT_LATENT_DIM, "oracle", **oracle_header(K),
                          world=WORLD_FILE)
         if progress:

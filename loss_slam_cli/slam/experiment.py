@@ -29,7 +29,7 @@ from loss_slam_cli.errors import UsageError
 from loss_slam_cli.slam.accuracy import ape_rmse
 from loss_slam_cli.slam.da_quality import association_quality
 from loss_slam_cli.slam.keyframe_loop import run_keyframe_loop
-from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry
+from loss_slam_cli.odometry.keyframes import OdometrySpec, keyframe_odometry
 from loss_slam_cli.slam.run import slam_params
 from loss_slam_cli.trajectory import Trajectory
 

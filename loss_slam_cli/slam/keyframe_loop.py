@@ -30,7 +30,7 @@ from loss_slam_cli.slam.factors import MixtureComponents, bearing_range_factor, 
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key, pose_key
 from loss_slam_cli.slam.landmark_map import LandmarkMap
 from loss_slam_cli.slam.noise_model import MeasurementNoise, odometry_model, prior_model
-from loss_slam_cli.slam.odometry_source import KeyframeOdometry
+from loss_slam_cli.keyframe_odometry import KeyframeOdometry
 from loss_slam_cli.trajectory import Trajectory
 
 BACKENDS = ("ml", "mm", "em")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import resource
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +29,8 @@ from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.da_quality import association_quality
 from loss_slam_cli.slam.keyframe_loop import SlamParams, SlamResult, run_keyframe_loop
 from loss_slam_cli.slam.noise_model import MeasurementNoise
-from loss_slam_cli.slam.odometry_source import KeyframeOdometry, keyframe_odometry, parse_odometry_spec
+from loss_slam_cli.keyframe_odometry import KeyframeOdometry
+from loss_slam_cli.odometry import resolve_keyframe_odometry
 from loss_slam_cli.slam.outputs import write_outputs, write_report
 
 ORACLE_FILE = "detections_oracle.jsonl"
@@ -152,12 +154,8 @@ def run_slam(
             raise InputError(det_path, "no frames in the detections file")
         stamps = np.array([f.timestamp for f in detections.frames])
         groundtruth = sequence.groundtruth
-        spec = parse_odometry_spec(cfg.slam.odometry, cfg.slam.seed)
-        odometry = keyframe_odometry(
-            spec, stamps, dataset_odometry=sequence.odometry, groundtruth=groundtruth,
-            sigma_rotation=cfg.slam.odometry_sigma_rotation, sigma_translation=cfg.slam.odometry_sigma_translation,
-            noisy_gt_base_std=cfg.slam.noisy_gt_base_std, max_gap=cfg.slam.odometry_max_gap, dataset_name=str(dataset_path),
-        )
+        odometry = resolve_keyframe_odometry(sequence, stamps, cfg.dataset, cfg.slam,
+                                             notice=None if progress is False else lambda m: print(m, file=sys.stderr))
         params = slam_params(cfg.slam, focal_length(cfg.slam, detections, sequence.K))
     finally:
         sequence.close()
@@ -226,6 +224,7 @@ def build_report(
         "backend": params.backend,
         "geometric_only": params.gates.geometric_only,
         "odometry": odometry.label,
+        "odometry_details": odometry.details,
         "detections": {"path": str(det_path), "source": det_source, "header_source": detections.header.get("source")},
         "config": dataclasses.asdict(cfg),
         "noise": {

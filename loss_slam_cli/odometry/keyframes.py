@@ -1,10 +1,8 @@
-"""Where the odometry comes from, and its poses at the keyframes.
+"""`--odometry` specs, and a trajectory's poses at the keyframes.
 
-Sources (`--odometry`):
-- `dataset`: the sequence's own odometry (TUM `odometry.txt`, a bag's odometry topic);
-- a path: a TUM trajectory file;
-- `noisy-gt:M[:SEED]`: the paper's protocol: ground truth at the keyframes, each relative keyframe motion
-  perturbed by zero-mean Gaussian noise of std `noisy_gt_base_std * M` per axis (sim/noisy_odometry.py).
+Specs: `dataset` (the automatic choice, odometry/resolve.py), `tf`, `topic:NAME`, `rgbd`, a TUM file path,
+`noisy-gt:M[:SEED]`: the paper's protocol: ground truth at the keyframes, each relative keyframe motion
+perturbed by zero-mean Gaussian noise of std `noisy_gt_base_std * M` per axis (odometry/noisy_gt.py).
 
 Odometry is read at each keyframe stamp (interpolated between neighbouring samples). A keyframe inside a
 gap between two odometry samples longer than `odometry_max_gap` seconds, or outside the odometry's time
@@ -22,6 +20,7 @@ import numpy as np
 
 from loss_slam_cli.datasets.sync import poses_at
 from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.keyframe_odometry import KeyframeOdometry
 from loss_slam_cli.trajectory import Trajectory, read_tum
 
 _NOISY_GT = re.compile(r"^noisy-gt:(?P<m>[0-9]*\.?[0-9]+)(?::(?P<seed>-?\d+))?$")
@@ -30,23 +29,30 @@ END_TOLERANCE = 0.02  # s: a keyframe this close past the odometry's ends still 
 
 @dataclass(frozen=True)
 class OdometrySpec:
-    kind: str  # dataset | file | noisy-gt
+    kind: str  # dataset (the automatic choice) | tf | topic | rgbd | file | noisy-gt
     path: Path | None = None
     multiplier: float = 0.0
     seed: int = 0
+    topic: str = ""
 
     @property
     def label(self) -> str:
         if self.kind == "noisy-gt":
             return f"noisy-gt:{self.multiplier:g}:{self.seed}"
-        return str(self.path) if self.kind == "file" else "dataset"
+        if self.kind == "topic":
+            return f"topic:{self.topic}"
+        return str(self.path) if self.kind == "file" else self.kind
 
 
 def parse_odometry_spec(spec: str, default_seed: int = 0) -> OdometrySpec:
-    """'dataset' | 'noisy-gt:M[:SEED]' | a TUM file path."""
+    """'dataset' (or 'auto') | 'tf' | 'topic:NAME' | 'rgbd' | 'noisy-gt:M[:SEED]' | a TUM file path."""
     spec = spec.strip()
-    if spec == "dataset":
-        return OdometrySpec("dataset")
+    if spec in ("dataset", "auto", "tf", "rgbd"):
+        return OdometrySpec("dataset" if spec == "auto" else spec)
+    if spec.startswith("topic:"):
+        if not spec[6:].strip():
+            raise UsageError(f"--odometry {spec!r}: expected topic:NAME (e.g. topic:/odom)")
+        return OdometrySpec("topic", topic=spec[6:].strip())
     if spec.startswith("noisy-gt"):
         m = _NOISY_GT.match(spec)
         if not m:
@@ -55,23 +61,10 @@ def parse_odometry_spec(spec: str, default_seed: int = 0) -> OdometrySpec:
         return OdometrySpec("noisy-gt", multiplier=float(m.group("m")), seed=seed)
     path = Path(spec)
     if not path.is_file():
-        raise UsageError(f"--odometry {spec!r}: not 'dataset', 'noisy-gt:M[:SEED]' or an existing TUM file")
+        raise UsageError(
+            f"--odometry {spec!r}: not 'dataset', 'tf', 'topic:NAME', 'rgbd', 'noisy-gt:M[:SEED]' or an existing TUM file"
+        )
     return OdometrySpec("file", path=path)
-
-
-@dataclass
-class KeyframeOdometry:
-    """Odometry poses T_world_cam at the keyframes that have one, with the noise of one keyframe step."""
-
-    timestamps: np.ndarray  # (N,) all keyframe stamps
-    poses: np.ndarray  # (N,4,4); undefined where ~valid
-    valid: np.ndarray  # (N,) bool
-    sigma_rotation: float  # rad per keyframe step
-    sigma_translation: float  # m per keyframe step
-    label: str
-
-    def trajectory(self) -> Trajectory:
-        return Trajectory.from_poses(self.timestamps[self.valid], self.poses[self.valid])
 
 
 def odometry_at_keyframes(trajectory: Trajectory, stamps: np.ndarray, max_gap: float) -> tuple[np.ndarray, np.ndarray]:
@@ -110,7 +103,7 @@ def keyframe_odometry(
     if spec.kind == "noisy-gt":
         if groundtruth is None:
             raise UsageError(f"--odometry {spec.label}: {dataset_name} has no ground truth to perturb")
-        from loss_slam_cli.sim.noisy_odometry import add_odometry_noise
+        from loss_slam_cli.odometry.noisy_gt import add_odometry_noise
 
         gt_poses, valid = odometry_at_keyframes(groundtruth, stamps, max_gap)
         if not valid.any():
