@@ -56,6 +56,10 @@ def render(summary: dict[str, Any]) -> None:
         rows.append(
             ("sync", f"{sync['rgb']} RGB, {sync['depth']} depth -> {sync['pairs']} pairs within {sync['tolerance_s']:g} s")
         )
+    if "odometry_source" in summary:
+        rows.append(("slam odometry", summary["odometry_source"]))
+    if summary.get("camera_frame"):
+        rows.append(("camera frame", summary["camera_frame"]))
     for key, value in rows:
         overview.add_row(key, value)
     import sys
@@ -72,6 +76,39 @@ def render(summary: dict[str, Any]) -> None:
         for s in summary["streams"]:
             streams.add_row(s["name"], s["type"], "?" if s["count"] is None else str(s["count"]), s["role"])
         console.print(streams)
+    if summary.get("tf"):
+        console.print(_tf_table(summary))
+
+
+def _tf_summary(seq: Any) -> dict[str, Any] | None:
+    if not seq.tf:
+        return None
+    return {"frames": seq.tf.frames, "edges": seq.tf.edges()}
+
+
+def _odometry_source(seq: Any, dataset: DatasetConfig, slam: Any) -> str:
+    """The odometry `slam` would use, or why it cannot ("error: ...")."""
+    from loss_slam_cli.config import SlamConfig
+    from loss_slam_cli.errors import LossSlamError
+    from loss_slam_cli.odometry import choose_odometry
+
+    try:
+        choice = choose_odometry(seq, dataset, slam or SlamConfig())
+    except LossSlamError as exc:
+        return f"error: {exc}"
+    return choice.label + (f" ({choice.why})" if choice.why else "")
+
+
+def _tf_table(summary: dict[str, Any]) -> Any:
+    from rich.table import Table
+
+    table = Table(title="TF tree", title_justify="left")
+    for column in ("parent", "child", "kind", "samples"):
+        table.add_column(column)
+    for e in summary["tf"]["edges"]:
+        kind = "static" if e["static"] else (f"{e['rate_hz']:.1f} Hz" if e["rate_hz"] else "dynamic")
+        table.add_row(e["parent"], e["child"], kind, str(e["samples"]))
+    return table
 
 
 def register(app: typer.Typer) -> None:
@@ -98,6 +135,9 @@ def register(app: typer.Typer) -> None:
 
         with open_sequence(path, dataset) as seq:
             summary = seq.describe()
+            summary["tf"] = _tf_summary(seq)
+            summary["camera_frame"] = seq.camera_frame
+            summary["odometry_source"] = _odometry_source(seq, dataset, ctx.obj.slam if ctx.obj else None)
         if json_output:
             typer.echo(json.dumps(summary, indent=2))
         else:

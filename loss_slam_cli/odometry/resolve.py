@@ -63,8 +63,11 @@ def choose_odometry(sequence: Sequence, dataset: DatasetConfig, slam: SlamConfig
     if spec.kind == "dataset":
         if dataset.odometry_topic and stream is not None:
             return _topic_choice(sequence, stream, dataset)
-        if tf_chain_available(sequence.tf, dataset.odom_frame, sequence.camera_frame) is None:
+        problem = tf_chain_available(sequence.tf, dataset.odom_frame, sequence.camera_frame)
+        if problem is None:
             return _tf_choice(sequence, dataset)
+        if sequence.tf and sequence.tf.has_frame(dataset.odom_frame) and stream is None:
+            raise InputError(sequence.path, f"topic /tf: odometry frame {dataset.odom_frame} is there but {problem}")
         if stream is not None:
             return _topic_choice(sequence, stream, dataset)
         if sequence.odometry is not None:

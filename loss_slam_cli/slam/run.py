@@ -152,6 +152,8 @@ def run_slam(
         detections = read_detections(det_path)
         if not detections.frames:
             raise InputError(det_path, "no frames in the detections file")
+        for f in detections.frames:  # beyond --max-depth is no reading, for given detections too
+            f.objects[:] = [d for d in f.objects if d.range <= cfg.dataset.max_depth]
         stamps = np.array([f.timestamp for f in detections.frames])
         groundtruth = sequence.groundtruth
         odometry = resolve_keyframe_odometry(sequence, stamps, cfg.dataset, cfg.slam,
