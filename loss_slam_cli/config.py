@@ -192,6 +192,7 @@ class SimConfig:
     image_noise: float = 2.0  # std of the RGB noise, 8-bit levels
     max_range: float = 6.0  # m; depth farther than this is a hole
     rate: float = 5.0  # frames per second; above 5 Hz oracle detections and masks are written at 5 Hz keyframes
+    drive: float = 1.0  # fraction of the loops driven: `frames` cover this part of the drive, at the full drive's speed
     robot: str = ""  # bags as a robot records them: "" (camera poses) | tf (odom -> base_link on /tf) | odometry
 
 

@@ -29,7 +29,7 @@ class VoParams:
     ref_translation: float = 0.05  # m from the reference frame before a new one is taken
     ref_rotation: float = 0.05  # rad
     ref_frames: int = 3
-    depth_smoothing: float = 1.5  # px, Gaussian over the valid depth before registration; 0 = none
+    depth_smoothing: float = 6.0  # px, Gaussian over the valid depth before registration; 0 = none
     max_speed: float = 3.0  # m/s; faster is a failed registration
     max_turn: float = 3.0  # rad/s
     frame_sigma_translation: float = 0.0015  # m per frame and axis

@@ -62,7 +62,7 @@ class SimResult:
 
 ROBOT_LAYOUTS = ("", "tf", "odometry")
 TF_RATE = 50.0  # Hz of odom -> base_link in robot bags
-NEW_OPTIONS = {"rate": 5.0, "robot": ""}  # recorded in objects.json only when not at these values
+NEW_OPTIONS = {"rate": 5.0, "robot": "", "drive": 1.0}  # recorded in objects.json only when not at these values
 
 
 def keyframe_every(cfg: SimConfig) -> int:
@@ -73,6 +73,8 @@ def keyframe_every(cfg: SimConfig) -> int:
 def check_options(cfg: SimConfig) -> None:
     if not 1.0 <= cfg.rate <= 120.0 or abs(cfg.rate / keyframe_every(cfg) - 5.0) > 1e-9 and cfg.rate > 5.0:
         raise UsageError(f"--rate must be 1..5 Hz or a multiple of 5 Hz up to 120 (got {cfg.rate:g})")
+    if not 0.0 < cfg.drive <= 1.0:
+        raise UsageError(f"--drive must be in (0, 1] (got {cfg.drive:g})")
     if cfg.robot not in ROBOT_LAYOUTS:
         raise UsageError(f"--robot must be tf or odometry (got {cfg.robot!r})")
     if cfg.robot and cfg.format == "tum":
@@ -141,9 +143,11 @@ def robot_trajectory(world: World, cfg: SimConfig) -> Trajectory:
 
 
 def _drive(world: World, cfg: SimConfig, frames: int, rate: float) -> Trajectory:
-    """The same drive (path and speed) sampled with `frames` poses at `rate` Hz."""
+    """The same drive (path and speed) sampled with `frames` poses at `rate` Hz; the first `cfg.drive` of it."""
     phase = float(np.random.default_rng((world.seed, 0x9A7)).uniform(0.0, 2 * np.pi))
-    return loop_trajectory(frames, cfg.loops, axes=world.loop, height=cfg.camera_height, rate=rate, weave_phase=phase)
+    total = int(round(frames / cfg.drive))
+    full = loop_trajectory(total, cfg.loops, axes=world.loop, height=cfg.camera_height, rate=rate, weave_phase=phase)
+    return full if total == frames else full.subset(np.arange(frames))
 
 
 def render_frames(world: World, gt: Trajectory, K: np.ndarray, cfg: SimConfig, masks_dir: Path | None,

@@ -1,0 +1,107 @@
+"""Odometry benchmarks: RGB-D VO frames/s (320x240, 640x480), VO drift per metre on 30 Hz sim drives,
+TF lookup cost per keyframe. Seeds 501-504 (used by no test or default). Writes bench/results/odometry.json.
+
+    python bench/odometry.py [--drift-seeds 502,503] [--frames 240]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+from machine_info import machine_info
+
+from loss_slam_cli.config import SimConfig
+from loss_slam_cli.datasets.tf_tree import TfBuffer
+from loss_slam_cli.odometry.rgbd import RgbdOdometry, VoParams
+from loss_slam_cli.sim.generate import render_params, robot_trajectory
+from loss_slam_cli.sim.keyframes import render_keyframe
+from loss_slam_cli.sim.render import default_intrinsics
+from loss_slam_cli.sim.world import make_world
+from loss_slam_cli.transforms import invert
+
+RESULTS = Path(__file__).parent / "results" / "odometry.json"
+
+
+def _drive(seed: int, frames: int, width: int, height: int, drive: float):
+    cfg = SimConfig(seed=seed, frames=frames, loops=1, drive=drive, rate=30.0, width=width, height=height, objects=16)
+    world = make_world(cfg.seed, cfg.objects)
+    gt = robot_trajectory(world, cfg)
+    K = default_intrinsics(width, height)
+    views = [(float(t),) + render_keyframe(world, T, K, width, height, seed, i, render_params(cfg))[:2]
+             for i, (t, T) in enumerate(zip(gt.timestamps, gt.poses()))]
+    return views, gt, K
+
+
+def frames_per_second(seed: int, width: int, height: int, frames: int, repeats: int = 3) -> dict:
+    views, _, K = _drive(seed, frames, width, height, drive=frames / 1800)
+    rates = []
+    for _ in range(repeats):
+        result = RgbdOdometry(K, VoParams()).run(iter(views))
+        rates.append(result.frames / result.seconds)
+    return {"width": width, "height": height, "frames": frames, "seed": seed, "frames_per_second_median": statistics.median(rates),
+            "frames_per_second_runs": rates}
+
+
+def drift(seed: int, frames: int) -> dict:
+    views, gt, K = _drive(seed, frames, 320, 240, drive=frames / 1800)
+    result = RgbdOdometry(K, VoParams()).run(iter(views))
+    G, O = gt.poses(), result.trajectory.poses()
+    A = G[0] @ invert(O[0]) @ O
+    path = float(np.sum(np.linalg.norm(np.diff(G[:, :3, 3], axis=0), axis=1)))
+    end = float(np.linalg.norm(A[-1, :3, 3] - G[-1, :3, 3]))
+    rmse = float(np.sqrt(np.mean(np.sum((A[:, :3, 3] - G[:, :3, 3]) ** 2, axis=1))))
+    return {"seed": seed, "frames": frames, "path_m": path, "end_drift_m": end, "drift_per_metre": end / path,
+            "anchored_rmse_m": rmse, "fallbacks": result.fallbacks}
+
+
+def tf_lookup_cost(samples: int = 30_000, keyframes: int = 3_000) -> dict:
+    """A 10-minute 50 Hz odom -> base_link plus a two-edge static mount: one keyframe, and all at once."""
+    rng = np.random.default_rng(504)
+    buf = TfBuffer()
+    stamps = np.arange(samples) / 50.0
+    for t in stamps:
+        q = rng.normal(size=4)
+        buf.add("odom", "base_link", float(t), rng.normal(size=3).tolist(), (q / np.linalg.norm(q)).tolist(), False)
+    buf.add("base_link", "camera_link", 0.0, [0.1, 0, 0.3], [0, 0, 0, 1], True)
+    buf.add("camera_link", "optical", 0.0, [0, 0, 0], [-0.5, 0.5, -0.5, 0.5], True)
+    buf.lookup("odom", "optical", 1.0)  # sorts the samples once
+    query = rng.uniform(stamps[0], stamps[-1], keyframes)
+    one = []
+    for t in query[:500]:
+        t0 = time.perf_counter()
+        buf.lookup("odom", "optical", float(t))
+        one.append(time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    buf.lookup_where("odom", "optical", query)
+    batch = time.perf_counter() - t0
+    return {"tf_samples": samples, "chain": buf.describe_chain("odom", "optical"),
+            "single_lookup_us_median": statistics.median(one) * 1e6,
+            "batched_us_per_keyframe": batch / keyframes * 1e6, "keyframes_batched": keyframes}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--drift-seeds", default="502,503")
+    parser.add_argument("--frames", type=int, default=240)
+    args = parser.parse_args()
+    info = machine_info()
+    out = {"machine": info, "tf_lookup": tf_lookup_cost()}
+    print(json.dumps(out["tf_lookup"]), flush=True)
+    out["vo_speed"] = [frames_per_second(501, 320, 240, 60), frames_per_second(501, 640, 480, 30)]
+    print(json.dumps(out["vo_speed"]), flush=True)
+    out["vo_drift"] = [drift(int(s), args.frames) for s in args.drift_seeds.split(",")]
+    print(json.dumps(out["vo_drift"]), flush=True)
+    import os
+
+    out["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
+    RESULTS.parent.mkdir(exist_ok=True)
+    RESULTS.write_text(json.dumps(out, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,68 @@
+"""Built-in RGB-D odometry: a TUM folder with no odometry runs with `rgbd` and no flag, on a 30 Hz sim drive."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from loss_slam_cli.config import SimConfig
+from loss_slam_cli.odometry.rgbd import RgbdOdometry, VoParams
+from loss_slam_cli.sim.generate import generate
+from loss_slam_cli.sim.render import default_intrinsics
+from loss_slam_cli.trajectory import read_tum
+from loss_slam_cli.transforms import invert
+
+
+@pytest.fixture(scope="module")
+def tum30(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tum30") / "world"
+    generate(out, SimConfig(seed=41, frames=300, loops=1, drive=0.15, rate=30.0, objects=16))
+    (out / "odometry.txt").unlink()  # a TUM folder as it comes: no odometry of its own
+    return out
+
+
+@pytest.fixture(scope="module")
+def rgbd_run(tum30, tmp_path_factory):
+    run = tmp_path_factory.mktemp("rgbd") / "run"
+    r = subprocess.run([sys.executable, "-m", "loss_slam_cli", "slam", str(tum30), "--backend", "em",
+                        "--detections", "oracle", "--run", str(run), "--no-progress"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return run, json.loads((run / "report.json").read_text())
+
+
+def test_a_tum_folder_without_odometry_runs_rgbd_vo_and_em_beats_it(rgbd_run):
+    run, report = rgbd_run
+    assert report["odometry"] == "rgbd"
+    assert report["odometry_details"]["frames"] > 5 * report["keyframes"]["total"]  # every frame, not keyframes
+    ape = report["ape_vs_groundtruth"]
+    assert ape["estimate"]["se3_rmse_m"] < ape["odometry"]["se3_rmse_m"]
+
+
+@pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet: the VO drifts 5-12 % on the sim's untextured "
+                   "walls with Kinect disparity steps (docs/odometry.md)")
+def test_vo_drift_is_at_most_3_percent_of_the_path(tum30, rgbd_run):
+    run, _ = rgbd_run
+    gt = read_tum(tum30 / "groundtruth.txt")
+    odo = read_tum(run / "odometry.tum")
+    k = np.searchsorted(gt.timestamps, odo.timestamps)
+    G, O = gt.poses()[k], odo.poses()
+    anchored = G[0] @ invert(O[0]) @ O  # the VO starts at the identity; compare from the same start
+    full = gt.poses()[: k[-1] + 1, :3, 3]
+    path_length = np.sum(np.linalg.norm(np.diff(full, axis=0), axis=1))
+    drift = np.linalg.norm(anchored[-1, :3, 3] - G[-1, :3, 3])
+    assert path_length > 1.0
+    assert drift <= 0.03 * path_length, (drift, path_length)
+
+
+def test_a_failed_registration_falls_back_to_constant_velocity():
+    K = default_intrinsics(64, 48)
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    depth = np.full((48, 64), 2.0, dtype=np.float32)
+    empty = np.full((48, 64), np.nan, dtype=np.float32)  # no depth at all: nothing to register
+    frames = [(0.0, rgb, depth), (0.1, rgb, depth), (0.2, rgb, empty), (0.3, rgb, depth)]
+    result = RgbdOdometry(K, VoParams()).run(iter(frames))
+    assert result.frames == 4 and 2 in result.fallback_frames
+    assert np.all(np.isfinite(result.trajectory.poses()))
