@@ -242,7 +242,7 @@ def distortion(msg: Any) -> tuple[str, np.ndarray]:
     if np.any(coeffs != 0) and model not in DISTORTION_MODELS:
         raise MessageError(
             f"CameraInfo distortion model '{model}' with coefficients {coeffs.tolist()} is not supported "
-            f"(undistorted: {', '.join(DISTORTION_MODELS)}); pass rectified images (image_rect) or --intrinsics"
+            f"(undistorted: {', '.join(DISTORTION_MODELS)}); record the rectified images (image_rect) and their CameraInfo"
         )
     if model == "equidistant" and np.any(coeffs != 0) and coeffs.size != 4:
         raise MessageError(f"CameraInfo equidistant distortion needs 4 coefficients, got {coeffs.size}")

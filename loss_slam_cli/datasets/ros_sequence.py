@@ -114,10 +114,7 @@ class RosSequence(IndexedSequence):
         self._units_per_metre = cfg.depth_scale or None
         self._max_depth = cfg.max_depth
         self.tf = self._tf_buffer({t: pose_messages[t] for t in sorted(tf_topics)})
-        self.pose_streams = {
-            t: self._pose_stream(t, pose_messages[t], "", "pose")
-            for t in sorted(pose_topics - tf_topics) if pose_messages[t]
-        }
+        self.pose_streams = self._pose_streams({t: pose_messages[t] for t in sorted(pose_topics - tf_topics)})
         gt, odo = self.topics.groundtruth, self.topics.odometry
         self._groundtruth = self._pose_stream(gt, pose_messages.get(gt, []), cfg.groundtruth_frames, "groundtruth")
         self.odometry_stream_name = odo or ""
@@ -144,6 +141,19 @@ class RosSequence(IndexedSequence):
     @property
     def odometry_stream(self) -> PoseStream | None:
         return self._odometry
+
+    def _pose_streams(self, messages: dict[str, list[tuple[int, bytes]]]) -> dict[str, PoseStream]:
+        """Every pose topic (for `--odometry topic:NAME`); one that does not decode is left out here and
+        reported where it is used (the chosen odometry and ground-truth topics are read strictly)."""
+        out = {}
+        for topic, raws in messages.items():
+            try:
+                stream = self._pose_stream(topic, raws, "", "pose") if raws else None
+            except InputError:
+                stream = None
+            if stream is not None:
+                out[topic] = stream
+        return out
 
     def _tf_buffer(self, messages: dict[str, list[tuple[int, bytes]]]) -> TfBuffer:
         """All transforms of the tf topics; a topic named *tf_static* holds static ones."""
