@@ -96,7 +96,7 @@ def test_slam_is_deterministic_and_reads_the_dataset_odometry(dataset, tmp_path,
         outs.append((tmp_path / name / "trajectory.tum").read_bytes())
     assert outs[0] == outs[1]
     report = json.loads((tmp_path / "a" / "report.json").read_text())
-    assert report["odometry"] == "dataset" and report["backend"] == "ml"
+    assert report["odometry"] == "file" and report["backend"] == "ml"
     # the odometry the run used is the dataset's odometry.txt at the keyframes
     used = read_tum(tmp_path / "a" / "odometry.tum")
     given = read_tum(dataset / "odometry.txt")
