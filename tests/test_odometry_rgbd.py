@@ -48,8 +48,8 @@ def test_em_on_top_of_the_vo_is_more_accurate_than_it(rgbd_run):
     assert ape["estimate"]["se3_rmse_m"] < ape["odometry"]["se3_rmse_m"]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet: the VO drifts 5-12 % on the sim's untextured "
-                   "walls with Kinect disparity steps (docs/odometry.md)")
+@pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet on this seed: 3.6 % end-point drift (2.6-2.7 % on "
+                   "bench seeds 502, 503; docs/odometry.md)")
 def test_vo_drift_is_at_most_3_percent_of_the_path(tum30, rgbd_run):
     run, _ = rgbd_run
     gt = read_tum(tum30 / "groundtruth.txt")

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import resource
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -156,8 +155,7 @@ def run_slam(
             f.objects[:] = [d for d in f.objects if d.range <= cfg.dataset.max_depth]
         stamps = np.array([f.timestamp for f in detections.frames])
         groundtruth = sequence.groundtruth
-        odometry = resolve_keyframe_odometry(sequence, stamps, cfg.dataset, cfg.slam,
-                                             notice=None if progress is False else lambda m: print(m, file=sys.stderr))
+        odometry = resolve_keyframe_odometry(sequence, stamps, cfg.dataset, cfg.slam)
         params = slam_params(cfg.slam, focal_length(cfg.slam, detections, sequence.K))
     finally:
         sequence.close()
