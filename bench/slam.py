@@ -83,7 +83,7 @@ def single_run(det_path: Path, gt_path: Path, variant: str, multiplier: float, s
     from loss_slam_cli.slam.accuracy import ape_rmse
     from loss_slam_cli.slam.da_quality import association_quality
     from loss_slam_cli.slam.keyframe_loop import run_keyframe_loop
-    from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry
+    from loss_slam_cli.odometry.keyframes import OdometrySpec, keyframe_odometry
     from loss_slam_cli.slam.run import focal_length, peak_rss_mb, slam_params, timing_summary
 
     dets = read_detections(det_path)
