@@ -83,7 +83,7 @@ def single_run(det_path: Path, gt_path: Path, variant: str, multiplier: float, s
     from loss_slam_cli.pipeline.accuracy import ape_rmse
     from loss_slam_cli.slam.da_quality import association_quality
     from loss_slam_cli.pipeline.backend_loop import run_backend
-    from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry
+    from loss_slam_cli.odometry.keyframes import OdometrySpec, keyframe_odometry
     from loss_slam_cli.pipeline.report import peak_rss_mb, timing_summary
     from loss_slam_cli.pipeline.slam_run import focal_length, slam_params
 

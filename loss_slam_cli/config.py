@@ -33,6 +33,11 @@ class DatasetConfig:
     odometry_frames: str = ""  # "PARENT,CHILD" when odometry_topic is a /tf topic
     groundtruth_frames: str = ""  # "PARENT,CHILD" when groundtruth_topic is a /tf topic
     typestore: str = ""  # ROS2 bags without embedded definitions: e.g. ROS2_HUMBLE; empty = from the bag's ros_distro
+    depth_scale: float = 0.0  # stored depth units per metre; 0 = from the encoding (16UC1 1000, TUM PNG 5000, 32FC1 1)
+    max_depth: float = 10.0  # m; farther depth is "no reading" in every stage
+    odom_frame: str = "odom"  # TF odometry: the chain odom_frame -> camera frame
+    camera_frame: str = ""  # the camera's TF frame; empty = the RGB images' header frame_id
+    extrinsics: list[float] = field(default_factory=list)  # T_base_cam x,y,z,qx,qy,qz,qw; empty = from the TF tree
 
 
 @dataclass
@@ -186,6 +191,10 @@ class SimConfig:
     camera_height: float = 0.7  # m
     image_noise: float = 2.0  # std of the RGB noise, 8-bit levels
     max_range: float = 6.0  # m; depth farther than this is a hole
+    rate: float = 5.0  # frames per second; above 5 Hz oracle detections and masks are written at 5 Hz keyframes
+    drive: float = 1.0  # fraction of the loops driven: `frames` cover this part of the drive, at the full drive's speed
+    robot: str = ""  # bags as a robot records them: "" (camera poses) | tf (odom -> base_link on /tf) | odometry
+    room_texture: str = "plain"  # plain | photo (floors and walls from scikit-image's photographs; extra `photo`)
 
 
 @dataclass

@@ -15,7 +15,7 @@ from loss_slam_cli.sim.render import default_intrinsics
 from loss_slam_cli.sim.world import SimObject, make_world
 from loss_slam_cli.pipeline.backend_loop import run_backend
 from loss_slam_cli.slam.backend import SlamParams, SlamResult
-from loss_slam_cli.slam.odometry_source import KeyframeOdometry, OdometrySpec, keyframe_odometry
+from loss_slam_cli.odometry.keyframes import KeyframeOdometry, OdometrySpec, keyframe_odometry
 from loss_slam_cli.pipeline.slam_run import slam_params
 from loss_slam_cli.trajectory import Trajectory
 

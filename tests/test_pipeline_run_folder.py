@@ -20,7 +20,7 @@ from loss_slam_cli.pipeline.backend_loop import odometry_noise, run_backend
 from loss_slam_cli.pipeline.slam_run import slam_params
 from loss_slam_cli.sim.generate import generate
 from loss_slam_cli.slam.backend import Backend
-from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry
+from loss_slam_cli.odometry.keyframes import OdometrySpec, keyframe_odometry
 from loss_slam_cli.trajectory import format_tum
 
 RGB_TOPIC = "/camera/color/image_raw"
@@ -117,17 +117,18 @@ def test_a_contradicting_option_is_one_line_and_overwrite_starts_afresh(bag, tmp
     assert json.loads((run / "run.json").read_text())["config"]["extract"]["every"] == 2
 
 
-def test_slam_on_a_dataset_without_odometry_fails_before_any_extraction(world, tmp_path, capsys):
-    no_odometry = tmp_path / "no_odometry"
+def test_slam_without_the_odometry_it_asks_for_fails_before_any_extraction(world, tmp_path, capsys):
     import shutil
 
-    shutil.copytree(world, no_odometry, ignore=shutil.ignore_patterns("odometry.txt", "detections_oracle.jsonl"))
-    started = time.perf_counter()
-    code, _, err = run_cli(capsys, "slam", no_odometry, "--odometry", "dataset", "--run", tmp_path / "run", "--no-progress")
-    assert time.perf_counter() - started < 1.0
-    assert code != 0 and "no odometry" in one_line(err) and "([slam] odometry)" in err
-    assert not (tmp_path / "run" / "features").exists()
-    code, _, err = run_cli(capsys, "slam", no_odometry, "--odometry", "noisy-gt:2", "--backend", "xx", "--run", tmp_path / "run")
+    bare = tmp_path / "bare"  # neither odometry.txt nor ground truth
+    shutil.copytree(world, bare, ignore=shutil.ignore_patterns("odometry.txt", "groundtruth.txt", "detections_oracle.jsonl"))
+    for spec in ("noisy-gt:2", "tf"):
+        started = time.perf_counter()
+        code, _, err = run_cli(capsys, "slam", bare, "--odometry", spec, "--run", tmp_path / "run", "--no-progress")
+        assert time.perf_counter() - started < 1.0, spec
+        assert code != 0 and str(bare) in one_line(err), spec
+        assert not (tmp_path / "run" / "features").exists()
+    code, _, err = run_cli(capsys, "slam", bare, "--odometry", "noisy-gt:2", "--backend", "xx", "--run", tmp_path / "run")
     assert code == 2 and "--backend ([slam] backend)" in one_line(err)
 
 

@@ -32,6 +32,10 @@ def register(app: typer.Typer) -> None:
         camera_height: Optional[float] = typer.Option(
             None, "--camera-height", help="Camera height above the floor, m.", rich_help_panel="Rendering"
         ),
+        rate: Optional[float] = typer.Option(None, "--rate", help="Frames per second (e.g. 30 for full-rate RGB-D odometry; detections stay at 5 Hz). [default: 5]"),
+        drive: Optional[float] = typer.Option(None, "--drive", help="Fraction of the loops driven. [default: 1]"),
+        robot: Optional[str] = typer.Option(None, "--robot", help="Bags as a robot records them: tf (odom -> base_link on /tf, the camera on /tf_static) | odometry (nav_msgs/Odometry of the base). [default: camera poses]"),
+        room_texture: Optional[str] = typer.Option(None, "--room-texture", help="plain | photo (photographed floors and walls; extra `photo`). [default: plain]", rich_help_panel="Rendering"),
         force: bool = typer.Option(False, "--force", help="Replace OUT if it is not empty."),
     ) -> None:
         """Render a synthetic room (10-30 textured objects, some repeated far apart, some different ones close
@@ -43,6 +47,8 @@ def register(app: typer.Typer) -> None:
           loss-slam sim worlds/s1 --seed 1
 
           loss-slam sim worlds/s1_bag --seed 1 --format rosbag2 --frames 300 --width 640 --height 480
+
+          loss-slam sim worlds/robot.bag --seed 3 --format rosbag1 --robot tf --rate 30 --frames 300
         """
         from rich.console import Console
         from contextlib import ExitStack
@@ -55,7 +61,8 @@ def register(app: typer.Typer) -> None:
 
         cfg = override(ctx.obj.sim, seed=seed, frames=frames, loops=loops, width=width, height=height,
                        objects=objects, format=fmt, odom_noise=odom_noise, image_noise=image_noise,
-                       max_range=max_range, camera_height=camera_height)
+                       max_range=max_range, camera_height=camera_height, rate=rate, drive=drive, robot=robot,
+                       room_texture=room_texture)
         check_options(cfg)
         bars: dict[str, StageProgress] = {}
         with ExitStack() as stack:

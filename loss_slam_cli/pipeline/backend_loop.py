@@ -9,7 +9,7 @@ import numpy as np
 from loss_slam_cli.detections import FrameDetections
 from loss_slam_cli.errors import UsageError
 from loss_slam_cli.slam.backend import Backend, KeyframeEstimate, OdometryNoise, SlamParams, SlamResult
-from loss_slam_cli.slam.odometry_source import KeyframeOdometry
+from loss_slam_cli.keyframe_odometry import KeyframeOdometry
 
 
 def odometry_noise(odometry: KeyframeOdometry) -> OdometryNoise:

@@ -29,7 +29,7 @@ from loss_slam_cli.errors import UsageError
 from loss_slam_cli.pipeline.accuracy import ape_rmse
 from loss_slam_cli.slam.da_quality import association_quality
 from loss_slam_cli.pipeline.backend_loop import run_backend
-from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry
+from loss_slam_cli.odometry.keyframes import OdometrySpec, keyframe_odometry
 from loss_slam_cli.pipeline.slam_run import slam_params
 from loss_slam_cli.trajectory import Trajectory
 

@@ -8,7 +8,6 @@ from pathlib import Path
 
 from loss_slam_cli.config import Config
 from loss_slam_cli.errors import InputError, UsageError
-from loss_slam_cli.slam.odometry_source import parse_odometry_spec
 
 
 def check_writable(root: Path) -> None:
@@ -24,15 +23,11 @@ def check_writable(root: Path) -> None:
         raise InputError(root, f"cannot write the run folder ({exc.strerror or exc})") from None
 
 
-def check_odometry(cfg: Config, sequence, dataset_name: str) -> None:
-    """The odometry the options ask for exists in this dataset."""
-    spec = parse_odometry_spec(cfg.slam.odometry, cfg.slam.seed)
-    if spec.kind == "noisy-gt" and sequence.groundtruth is None:
-        raise UsageError(f"--odometry {spec.label} ([slam] odometry): {dataset_name} has no ground truth to perturb")
-    if spec.kind == "dataset" and sequence.odometry is None:
-        raise UsageError(
-            f"{dataset_name} has no odometry of its own: pass --odometry noisy-gt:M or --odometry FILE.tum ([slam] odometry)"
-        )
+def check_odometry(cfg: Config, sequence, dataset_name: str) -> str:
+    """The odometry the options ask for (or the automatic choice) exists in this dataset; returns its label."""
+    from loss_slam_cli.odometry import check_odometry_available
+
+    return check_odometry_available(sequence, cfg.dataset, cfg.slam)
 
 
 def check_intrinsics(sequence, dataset_name: str) -> None:

@@ -14,7 +14,7 @@ from loss_slam_cli.config import SlamConfig
 from loss_slam_cli.detections import DetectionsFile
 from loss_slam_cli.slam.backend import SlamParams, SlamResult
 from loss_slam_cli.slam.da_quality import association_quality
-from loss_slam_cli.slam.odometry_source import KeyframeOdometry
+from loss_slam_cli.keyframe_odometry import KeyframeOdometry
 
 
 def peak_rss_mb() -> float:
@@ -74,6 +74,7 @@ def build_report(
         "backend": params.backend,
         "geometric_only": params.gates.geometric_only,
         "odometry": odometry.label,
+        "odometry_details": odometry.details,
         "detections": {"path": str(det_path), "source": det_source, "header_source": detections.header.get("source")},
         "config": dataclasses.asdict(cfg),
         "noise": {

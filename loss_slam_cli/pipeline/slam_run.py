@@ -31,7 +31,9 @@ from loss_slam_cli.progress import StageProgress
 from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.backend import KeyframeEstimate, SlamParams, SlamResult
 from loss_slam_cli.slam.noise_model import MeasurementNoise
-from loss_slam_cli.slam.odometry_source import KeyframeOdometry, keyframe_odometry, parse_odometry_spec
+from loss_slam_cli.keyframe_odometry import KeyframeOdometry
+from loss_slam_cli.odometry import resolve_keyframe_odometry
+from loss_slam_cli.odometry.keyframes import parse_odometry_spec
 from loss_slam_cli.trajectory import Trajectory
 
 ORACLE_FILE = "detections_oracle.jsonl"
@@ -141,6 +143,8 @@ def prepare_run(
         detections = read_detections(det_path)
         if not detections.frames:
             raise InputError(det_path, "no frames in the detections file")
+        for f in detections.frames:  # beyond --max-depth is no reading, for given detections too
+            f.objects[:] = [d for d in f.objects if d.range <= cfg.dataset.max_depth]
         odometry = _odometry(cfg, sequence, detections, str(dataset_path)) if with_odometry else None
         f = focal_length(cfg.slam, detections, sequence.K)
         groundtruth = sequence.groundtruth
@@ -185,12 +189,7 @@ def run_slam(
 
 def _odometry(cfg: Config, sequence, detections: DetectionsFile, dataset_name: str) -> KeyframeOdometry:
     stamps = np.array([f.timestamp for f in detections.frames])
-    return keyframe_odometry(
-        parse_odometry_spec(cfg.slam.odometry, cfg.slam.seed), stamps, dataset_odometry=sequence.odometry,
-        groundtruth=sequence.groundtruth, sigma_rotation=cfg.slam.odometry_sigma_rotation,
-        sigma_translation=cfg.slam.odometry_sigma_translation, noisy_gt_base_std=cfg.slam.noisy_gt_base_std,
-        max_gap=cfg.slam.odometry_max_gap, dataset_name=dataset_name,
-    )
+    return resolve_keyframe_odometry(sequence, stamps, cfg.dataset, cfg.slam)
 
 
 def _back_end(
