@@ -203,24 +203,45 @@ T = TypeVar("T")
 
 
 def _apply(section: T, values: dict[str, Any], where: str) -> T:
-    known = {f.name: f for f in fields(section)}  # type: ignore[arg-type]
-    updates = {}
-    for key, value in values.items():
+    known = {f.name for f in fields(section)}  # type: ignore[arg-type]
+    for key in values:
         if key not in known:
             raise ConfigError(f"{where}: unknown option '{key}' (known: {', '.join(sorted(known))})")
-        current = getattr(section, key)
-        if isinstance(current, bool) and not isinstance(value, bool):
-            raise ConfigError(f"{where}: '{key}' must be true or false")
-        if isinstance(current, (int, float)) and not isinstance(current, bool):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"{where}: '{key}' must be a number")
-            value = type(current)(value) if isinstance(current, float) or float(value).is_integer() else value
-        if isinstance(current, str) and not isinstance(value, str):
-            raise ConfigError(f"{where}: '{key}' must be a string")
-        if isinstance(current, list) and not isinstance(value, list):
-            raise ConfigError(f"{where}: '{key}' must be a list")
-        updates[key] = value
-    return dataclasses.replace(section, **updates)  # type: ignore[type-var]
+    return _checked(dataclasses.replace(section, **values), where)  # type: ignore[type-var]
+
+
+def _section_name(section: Any) -> str:
+    return next(f.name for f in fields(Config) if f.default_factory is type(section))  # type: ignore[misc]
+
+
+def _checked(section: T, where: str | None = None, flags: tuple[str, ...] = ()) -> T:
+    """The section validated by its model (formats/config_sections.py); a bad value is a one-line ConfigError
+    naming the config key (and the flag, when a flag set it)."""
+    from loss_slam_cli.formats.config_sections import SectionError, check_section
+
+    name = _section_name(section)
+    try:
+        return check_section(name, section)
+    except SectionError as exc:
+        key = str(exc).split(":")[0].split("[")[0]
+        flag = _flag(key) if key in flags else None
+        place = where or (f"{flag} ([{name}] {key})" if flag else f"[{name}]")
+        message = str(exc) if where or not flag else str(exc)[len(key) + 2:]
+        raise ConfigError(f"{place}: {message}") from None
+
+
+def _flag(key: str) -> str:
+    """The command-line spelling of the option that sets `key` in the running command, if there is one."""
+    try:  # typer >= 0.20 carries its own click
+        from typer._click.globals import get_current_context
+    except ImportError:
+        from click import get_current_context
+
+    ctx = get_current_context(silent=True)
+    for param in ctx.command.params if ctx is not None else []:
+        if param.name == key and getattr(param, "opts", None):
+            return max(param.opts, key=len)
+    return "--" + key.replace("_", "-")
 
 
 def load_config(path: str | Path | None) -> Config:
@@ -246,7 +267,9 @@ def load_config(path: str | Path | None) -> Config:
 def override(section: T, **flags: Any) -> T:
     """Apply command-line flags that were given (not None) on top of a section."""
     given = {k: v for k, v in flags.items() if v is not None}
-    return dataclasses.replace(section, **given) if given else section  # type: ignore[type-var]
+    if not given:
+        return section
+    return _checked(dataclasses.replace(section, **given), flags=tuple(given))  # type: ignore[type-var]
 
 
 def _toml_value(v: Any) -> str:

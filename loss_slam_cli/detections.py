@@ -1,9 +1,11 @@
 """Object detections: the contract between `segment` (or the sim's oracle) and `slam`.
 
-File format (JSON Lines, UTF-8), schema `loss-slam/detections`, version 1:
+File format (JSON Lines, UTF-8), schema `loss-slam/detections`, version 1 (models: formats/detections.py,
+JSON Schema: docs/schemas/detections.schema.json):
 
     line 1 (header): {"schema": "loss-slam/detections", "version": 1, "latent_dim": D,
-                      "source": "segment" | "oracle" | "closed-set", "encoder": "...", ...}
+                      "source": "segment" | "oracle" | "closed-set", "encoder": "...",
+                      "units": {...}, "coordinate_frames": {...}, ...}
     each next line, one frame: {"frame_index": i, "timestamp": t, "image_size": [W, H],
                                  "dropped_no_depth": n, "objects": [ {...}, ... ]}
 
@@ -26,10 +28,9 @@ import numpy as np
 
 from loss_slam_cli.atomic import write_text_atomic
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.formats.detections import COORDINATE_FRAMES, SCHEMA, UNITS, VERSION, DetectionsHeader, FrameRecord
+from loss_slam_cli.formats.validation import parse, parse_json
 from loss_slam_cli.input_files import read_text
-
-SCHEMA = "loss-slam/detections"
-VERSION = 1
 
 
 @dataclass
@@ -117,7 +118,8 @@ class DetectionsFile:
 
 
 def format_detections(frames: Iterable[FrameDetections], latent_dim: int, source: str, **header: Any) -> str:
-    head = {"schema": SCHEMA, "version": VERSION, "latent_dim": int(latent_dim), "source": source, **header}
+    head = {"schema": SCHEMA, "version": VERSION, "latent_dim": int(latent_dim), "source": source,
+            "units": dict(UNITS), "coordinate_frames": dict(COORDINATE_FRAMES), **header}
     lines = [json.dumps(head, sort_keys=True)]
     lines.extend(json.dumps(f.to_json(), separators=(",", ":")) for f in frames)
     return "\n".join(lines) + "\n"
@@ -131,38 +133,38 @@ def write_detections(
 
 
 def read_detections(path: str | Path) -> DetectionsFile:
+    """Read and validate a detections file (formats/detections.py); every problem is a one-line InputError."""
     path = Path(path)
     text = read_text(path, "detections file")
-    lines = [ln for ln in text.splitlines() if ln.strip()]
+    lines = [(n, ln) for n, ln in enumerate(text.splitlines(), start=1) if ln.strip()]
     if not lines:
         raise InputError(path, "empty detections file")
-    try:
-        header = json.loads(lines[0])
-    except json.JSONDecodeError as exc:
-        raise InputError(path, f"line 1: not JSON ({exc.msg})") from None
-    if not isinstance(header, dict) or header.get("schema") != SCHEMA:
-        raise InputError(path, f"line 1: not a {SCHEMA} header")
-    if header.get("version") != VERSION:
-        raise InputError(path, f"unsupported detections version {header.get('version')} (this build reads {VERSION})")
-    dim = int(header.get("latent_dim", 0))
+    raw_header = parse_json(lines[0][1], path, f"line {lines[0][0]}")
+    if not isinstance(raw_header, dict) or raw_header.get("schema") != SCHEMA:
+        raise InputError(path, f"line {lines[0][0]}: not a {SCHEMA} header")
+    if raw_header.get("version") != VERSION:
+        raise InputError(path, f"unsupported detections version {raw_header.get('version')} (this build reads {VERSION})")
+    dim = parse(DetectionsHeader, raw_header, path, f"line {lines[0][0]}").latent_dim
     frames = []
-    for lineno, line in enumerate(lines[1:], start=2):
-        try:
-            d = json.loads(line)
-            objs = [Detection.from_json(o) for o in d["objects"]]
-            fd = FrameDetections(
-                frame_index=int(d["frame_index"]),
-                timestamp=float(d["timestamp"]),
-                objects=objs,
-                image_size=tuple(d.get("image_size", (0, 0))),  # type: ignore[arg-type]
-                dropped_no_depth=int(d.get("dropped_no_depth", 0)),
-            )
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError, IndexError) as exc:
-            raise InputError(path, f"line {lineno}: malformed frame record ({type(exc).__name__}: {exc})") from None
-        for o in objs:
+    for lineno, line in lines[1:]:
+        record = parse(FrameRecord, parse_json(line, path, f"line {lineno}"), path, f"line {lineno}")
+        for i, o in enumerate(record.objects):
             if len(o.latent) != dim:
-                raise InputError(path, f"line {lineno}: latent of length {len(o.latent)}, header says {dim}")
-            if not (np.all(np.isfinite(o.point)) and np.isfinite(o.range)):
-                raise InputError(path, f"line {lineno}: NaN or infinite 3-D point")
-        frames.append(fd)
-    return DetectionsFile(header, frames)
+                raise InputError(path, f"line {lineno}: objects[{i}].latent of length {len(o.latent)}, header says {dim}")
+        frames.append(_frame(record))
+    return DetectionsFile(raw_header, frames)
+
+
+def _frame(record: FrameRecord) -> FrameDetections:
+    objects = [
+        Detection(
+            latent=np.asarray(o.latent, dtype=np.float64), pixel=(o.pixel[0], o.pixel[1]),
+            bbox=tuple(o.bbox),  # type: ignore[arg-type]
+            area=o.area, bearing=np.asarray(o.bearing, dtype=np.float64), range=o.range,
+            point=np.asarray(o.point, dtype=np.float64), depth_spread=o.depth_spread, cluster=o.cluster,
+            saliency=o.saliency, gt_object_id=o.gt_object_id, class_id=o.class_id, score=o.score,
+        )
+        for o in record.objects
+    ]
+    return FrameDetections(record.frame_index, record.timestamp, objects,
+                           (record.image_size[0], record.image_size[1]), record.dropped_no_depth)

@@ -24,6 +24,9 @@ import numpy as np
 
 from loss_slam_cli.atomic import save_npz_atomic, write_text_atomic
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.formats.features import FeatureManifest
+from loss_slam_cli.formats.validation import parse
+from loss_slam_cli.input_files import read_text
 
 MANIFEST = "manifest.json"
 
@@ -55,13 +58,19 @@ class FeatureStore:
         return (self.root / MANIFEST).is_file()
 
     def read_manifest(self) -> dict[str, Any]:
+        """The manifest, checked against formats.FeatureManifest (a wrong structure is a one-line InputError)."""
         path = self.root / MANIFEST
+        if not path.exists() and not path.is_symlink():
+            raise InputError(self.run_dir, "no feature store here (run `loss-slam extract` first)")
         try:
-            return json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError(self.run_dir, "no feature store here (run `loss-slam extract` first)") from None
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            raise InputError(path, "corrupt feature-store manifest") from None
+            data = json.loads(read_text(path, "feature-store manifest"))
+        except (json.JSONDecodeError, InputError) as exc:
+            problem = exc.problem if isinstance(exc, InputError) else "not JSON"
+            raise InputError(path, f"corrupt feature-store manifest ({problem})") from None
+        if not isinstance(data, dict):
+            raise InputError(path, f"corrupt feature-store manifest (a JSON {type(data).__name__}, not an object)")
+        parse(FeatureManifest, data, path)
+        return data
 
     def write_manifest(self, manifest: dict[str, Any]) -> None:
         write_text_atomic(self.root / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")

@@ -34,11 +34,16 @@ import numpy as np
 
 from loss_slam_cli.detections import Detection
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.formats.external_detections import (
+    ExternalDocument,
+    ExternalFrameRecord,
+    ExternalHeader,
+    ExternalObjectRecord,
+)
+from loss_slam_cli.formats.validation import parse, parse_json
 from loss_slam_cli.input_files import read_text
 from loss_slam_cli.segment.lift import lift_mask
 
-SCHEMA = "loss-slam/external-detections"
-VERSION = 1
 
 
 @dataclass
@@ -105,79 +110,54 @@ def decode_rle(rle: dict[str, Any]) -> np.ndarray:
     return flat.reshape((h, w), order="F")
 
 
-def _parse_object(d: Any, where: str, base: Path) -> ExternalObject:
-    if not isinstance(d, dict) or "class_id" not in d:
-        raise ValueError(f"{where}: an object needs a class_id")
-    class_id = d["class_id"]
-    if isinstance(class_id, bool) or not isinstance(class_id, int) or class_id < 0:
-        raise ValueError(f"{where}: class_id must be an integer >= 0, not {class_id!r}")
-    obj = ExternalObject(class_id=class_id, score=float(d.get("score", 1.0)))
-    if d.get("bbox") is not None:
-        b = [float(v) for v in d["bbox"]]
-        if len(b) != 4 or not (b[2] > b[0] and b[3] > b[1]):
-            raise ValueError(f"{where}: bbox must be [x0, y0, x1, y1] with x1 > x0 and y1 > y0")
+def _object(o: ExternalObjectRecord, base: Path) -> ExternalObject:
+    obj = ExternalObject(class_id=o.class_id, score=o.score)
+    if o.bbox is not None:
+        b = o.bbox
         obj.bbox = (int(np.floor(b[0])), int(np.floor(b[1])), int(np.ceil(b[2])), int(np.ceil(b[3])))
-    mask = d.get("mask")
-    if isinstance(mask, str):
-        obj.mask_png = (base / mask) if not Path(mask).is_absolute() else Path(mask)
-    elif isinstance(mask, dict):
-        if "size" not in mask or "counts" not in mask:
-            raise ValueError(f"{where}: an RLE mask needs size and counts")
-        obj.mask_rle = mask
-    elif mask is not None:
-        raise ValueError(f"{where}: mask must be a PNG path or an RLE object")
-    if obj.bbox is None and mask is None:
-        raise ValueError(f"{where}: an object needs a mask or a bbox")
+    if isinstance(o.mask, str):
+        obj.mask_png = (base / o.mask) if not Path(o.mask).is_absolute() else Path(o.mask)
+    elif o.mask is not None:
+        obj.mask_rle = o.mask.model_dump()
     return obj
 
 
-def _parse_frame(d: Any, line: int, base: Path) -> ExternalFrame:
-    where = f"line {line}" if line else "frames"
+def _frame(d: Any, line: int, path: Path, where: str) -> ExternalFrame:
+    """One frame record, checked against formats.ExternalFrameRecord."""
     if not isinstance(d, dict) or not isinstance(d.get("objects"), list):
-        raise ValueError(f"{where}: a frame needs an objects list")
-    index, stamp = d.get("frame_index"), d.get("timestamp")
-    if index is None and stamp is None:
-        raise ValueError(f"{where}: a frame needs frame_index or timestamp")
-    if index is not None and (isinstance(index, bool) or not isinstance(index, int) or index < 0):
-        raise ValueError(f"{where}: frame_index must be an integer >= 0")
-    objects = [_parse_object(o, f"{where}, object {i}", base) for i, o in enumerate(d["objects"])]
-    return ExternalFrame(index, None if stamp is None else float(stamp), objects, line)
+        raise InputError(path, f"{where}: a frame needs an objects list")
+    record = parse(ExternalFrameRecord, d, path, where)
+    objects = [_object(o, path.parent) for o in record.objects]
+    return ExternalFrame(record.frame_index, record.timestamp, objects, line)
 
 
 def read_external_detections(path: str | Path, num_classes: int = 0) -> ExternalDetections:
-    """Read and validate an external detections file (format: module docstring)."""
+    """Read and validate an external detections file (format: module docstring; models: formats/)."""
     path = Path(path)
     text = read_text(path, "detections file")
-    base = path.parent
     header: dict[str, Any] = {}
     frames: list[ExternalFrame] = []
     try:
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError:
-            doc = None
-        if isinstance(doc, dict) and isinstance(doc.get("frames"), list):
-            header = doc
-            frames = [_parse_frame(f, 0, base) for f in doc["frames"]]
-        else:
-            for line, raw in enumerate(text.splitlines(), start=1):
-                if not raw.strip():
-                    continue
-                try:
-                    d = json.loads(raw)
-                except json.JSONDecodeError as exc:
-                    raise ValueError(f"line {line}: not JSON ({exc.msg})") from None
-                if not frames and not header and isinstance(d, dict) and "objects" not in d:
-                    header = d
-                else:
-                    frames.append(_parse_frame(d, line, base))
-    except (ValueError, TypeError) as exc:
-        raise InputError(path, str(exc)) from None
-    if header.get("schema", SCHEMA) != SCHEMA or header.get("version", VERSION) != VERSION:
-        raise InputError(path, f"header is not {SCHEMA} version {VERSION}")
-    names = [str(n) for n in header.get("class_names", [])]
+        doc = json.loads(text)
+    except json.JSONDecodeError:
+        doc = None
+    if isinstance(doc, dict) and isinstance(doc.get("frames"), list):
+        header = doc
+        frames = [_frame(f, 0, path, f"frames[{i}]") for i, f in enumerate(doc["frames"])]
+        head = parse(ExternalDocument, {**doc, "frames": []}, path)
+    else:
+        for line, raw in enumerate(text.splitlines(), start=1):
+            if not raw.strip():
+                continue
+            d = parse_json(raw, path, f"line {line}")
+            if not frames and not header and isinstance(d, dict) and "objects" not in d:
+                header = d
+            else:
+                frames.append(_frame(d, line, path, f"line {line}"))
+        head = parse(ExternalHeader, header, path, "header")
+    names = list(head.class_names)
     max_id = max((o.class_id for f in frames for o in f.objects), default=-1)
-    n = int(num_classes) or int(header.get("num_classes", 0)) or len(names) or max_id + 1
+    n = int(num_classes) or head.num_classes or len(names) or max_id + 1
     if n < 1:
         raise InputError(path, "no objects and no num_classes: cannot size the one-hot latent")
     if max_id >= n:

@@ -15,6 +15,9 @@ import torch
 
 from loss_slam_cli.atomic import write_bytes_atomic, write_text_atomic
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.formats.encoder_model import EncoderModelManifest
+from loss_slam_cli.formats.validation import parse, parse_json
+from loss_slam_cli.input_files import read_text
 
 MANIFEST_SCHEMA = "loss-slam/encoder-model"
 MANIFEST_VERSION = 1
@@ -37,13 +40,12 @@ def save_model(weights: str | Path, backbone: dict[str, torch.Tensor], manifest:
 
 
 def read_manifest(weights: str | Path) -> dict[str, Any]:
+    """The manifest beside `weights`, checked against formats.EncoderModelManifest."""
     path = manifest_path(weights)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, "no model manifest beside the weights") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(path, f"not JSON ({exc})") from None
-    if data.get("schema") != MANIFEST_SCHEMA:
+    if not path.exists():
+        raise InputError(path, "no model manifest beside the weights")
+    data = parse_json(read_text(path, "model manifest"), path)
+    if not isinstance(data, dict) or data.get("schema") != MANIFEST_SCHEMA:
         raise InputError(path, f"not a {MANIFEST_SCHEMA} manifest")
+    parse(EncoderModelManifest, data, path)
     return data
