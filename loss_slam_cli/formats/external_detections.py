@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from loss_slam_cli.formats.validation import Finite, Open
 
@@ -48,6 +48,9 @@ class ExternalFrameRecord(Open):
 
 
 class ExternalHeader(Open):
+    """The optional first line; a line with `objects` is a frame, never the header."""
+
+    model_config = ConfigDict(json_schema_extra={"not": {"required": ["objects"]}})
     schema_: Literal["loss-slam/external-detections"] = Field("loss-slam/external-detections", alias="schema")
     version: Literal[1] = 1
     num_classes: Count = 0
