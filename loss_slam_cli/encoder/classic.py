@@ -182,6 +182,10 @@ def build_classic(cfg: Any) -> ClassicEncoder:
 
     if cfg.load_size < 8 or not 1 <= cfg.stride <= ClassicParams.patch_size:
         raise UsageError(f"classic: load size must be >= 8 and stride 1..{ClassicParams.patch_size}")
+    if cfg.device != "cpu":
+        import logging
+
+        logging.getLogger(__name__).warning(f"the classic encoder runs on the CPU; --device {cfg.device} is not used by it")
     return ClassicEncoder(ClassicParams(load_size=cfg.load_size, stride=cfg.stride))
 
 

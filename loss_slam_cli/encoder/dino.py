@@ -21,6 +21,7 @@ import torch
 
 from loss_slam_cli.config import ExtractConfig
 from loss_slam_cli.encoder.base import DenseFeatures
+from loss_slam_cli.encoder.device import resolve_device
 from loss_slam_cli.encoder.preprocess import load_shape, normalize, resize_nearest, resize_rgb
 from loss_slam_cli.encoder.presets import dino_presets
 from loss_slam_cli.encoder.registry import register_encoder
@@ -75,7 +76,7 @@ class DenseSettings:
             layer, saliency_layer = model.layer_index(cfg.layer), model.layer_index(cfg.saliency_layer)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-        device = _resolve_device(cfg.device)
+        device = resolve_device(cfg.device)
         return cls(
             load_size=cfg.load_size,
             stride=cfg.stride,
@@ -92,16 +93,6 @@ class DenseSettings:
     @property
     def single_pass(self) -> bool:
         return self.saliency_scale == 1.0 and self.saliency_stride == self.stride and self.saliency_layer == self.layer
-
-
-def _resolve_device(device: str) -> str:
-    if device == "cpu":
-        return "cpu"
-    if device == "cuda" or device.startswith("cuda:"):
-        if not torch.cuda.is_available():
-            raise UsageError(f"--device {device}: CUDA is not available here (torch {torch.__version__})")
-        return device
-    raise UsageError(f"unknown device '{device}' (cpu | cuda)")
 
 
 def native_bfloat16(device: str) -> bool:

@@ -96,6 +96,9 @@ def resolve_config(cfg: ExtractConfig) -> ExtractConfig:
 
 
 def build_encoder(cfg: ExtractConfig) -> Encoder:
+    from loss_slam_cli.encoder.device import resolve_device
+
+    resolve_device(cfg.device)  # before any weights are read: a missing GPU is the first thing said
     notice = choose_encoder(cfg)[1]
     if notice:
         _log.warning(notice)

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import pickle
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -68,18 +67,77 @@ def hub_checkpoint_dir() -> Path:
     return Path(torch.hub.get_dir()) / "checkpoints"
 
 
+def load_torch_file(path: str | Path, what: str = "weights file") -> Any:
+    """torch.load with weights_only=True: tensors, containers and numbers only, so a planted pickle cannot run.
+
+    Every way the file can fail (not a file, text, truncated, pickled objects) is a one-line InputError."""
+    import warnings
+
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(path, f"is a folder, expected a {what}")
+    if not path.is_file():
+        raise InputError(path, f"no such {what}")
+    try:
+        with warnings.catch_warnings(), torch.serialization.safe_globals([argparse.Namespace]):
+            warnings.simplefilter("ignore")  # torch warns about pickle protocols: one error line is enough
+            # DINO's full checkpoints also pickle their argparse options: the one class allowed besides tensors.
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        culprit = _unsafe_global(str(exc))
+        if culprit or _starts_like_a_pickle(path):
+            raise InputError(path, f"refused: it holds pickled Python objects{culprit}, which could run code; "
+                                   "only tensors and plain values are loaded (weights_only=True)") from None
+        if _is_text(path):
+            raise InputError(path, f"a text file, not a PyTorch {what}") from None
+        raise InputError(path, f"not a PyTorch {what} (the safe loader cannot read it: {_unpickler_problem(exc)})") from None
+    except MemoryError:
+        raise InputError(path, f"not a PyTorch {what} (it asks for more memory than there is)") from None
+    except Exception as exc:  # torch raises KeyError, RuntimeError, EOFError, ... for text and damaged files
+        if _is_text(path):
+            raise InputError(path, f"a text file, not a PyTorch {what}") from None
+        raise InputError(path, f"not a PyTorch {what} ({type(exc).__name__}: {_first_line(exc)})") from None
+
+
+def _is_text(path: Path) -> bool:
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    try:
+        return b"\0" not in head and bool(head.decode("utf-8").strip())
+    except UnicodeDecodeError:
+        return False
+
+
+def _unsafe_global(message: str) -> str:
+    """The class or function a refused pickle names (`posix.system`, ...), as " (NAME)", else ""."""
+    import re
+
+    found = re.search(r"GLOBAL ([\w.]+)", message)
+    return f" ({found.group(1)})" if found else ""
+
+
+def _unpickler_problem(exc: BaseException) -> str:
+    import re
+
+    found = re.search(r"WeightsUnpickler error:\s*(.+)", str(exc))
+    return found.group(1).strip().splitlines()[0][:80] if found else _first_line(exc)
+
+
+def _starts_like_a_pickle(path: Path) -> bool:
+    """A bare pickle (not torch's zip format) of protocol 2 or later: torch's safe loader refuses it."""
+    with open(path, "rb") as fh:
+        return fh.read(2) in (b"\x80\x02", b"\x80\x03", b"\x80\x04", b"\x80\x05")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return (text.splitlines()[0] if text else type(exc).__name__)[:120]
+
+
 def read_checkpoint(path: str | Path, source: str = "file") -> Checkpoint:
     """Load a weights file and unwrap it to a backbone state dict with the official key names."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "no such weights file")
-    try:
-        # weights_only: never run pickled code. DINO's full checkpoints also pickle their argparse options.
-        with torch.serialization.safe_globals([argparse.Namespace]):
-            raw = torch.load(path, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError) as exc:
-        first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(path, f"not a PyTorch weights file ({first_line[:120]})") from None
+    raw = load_torch_file(path, "weights file")
     state, arch = _unwrap(raw, path)
     return Checkpoint(state, path, sha256_file(path), source, arch)
 

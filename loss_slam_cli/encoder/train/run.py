@@ -18,7 +18,7 @@ from loss_slam_cli.config import TrainConfig
 from loss_slam_cli.encoder.train.export import save_model
 from loss_slam_cli.encoder.train.images import collect
 from loss_slam_cli.encoder.train.trainer import DINOTrainer, StepRecord, TrainResult, architecture
-from loss_slam_cli.errors import UsageError
+from loss_slam_cli.errors import InputError, UsageError
 
 CURVE_POINTS = 200
 
@@ -32,7 +32,10 @@ def config_for_init(cfg: TrainConfig, init_path: Path):
     from loss_slam_cli.encoder.weights import arch_from_state_dict, read_checkpoint
 
     ckpt = read_checkpoint(init_path)
-    arch = ckpt.arch or arch_from_state_dict(ckpt.state_dict)
+    try:
+        arch = ckpt.arch or arch_from_state_dict(ckpt.state_dict)
+    except (ValueError, IndexError, TypeError) as exc:
+        raise InputError(init_path, f"not the weights of a ViT ({exc}); --init takes a ViT backbone state dict") from None
     cfg = dataclasses.replace(cfg, embed_dim=arch.embed_dim, depth=arch.depth, num_heads=arch.num_heads,
                               patch_size=arch.patch_size, mlp_ratio=arch.mlp_ratio)
     return cfg, ckpt

@@ -29,8 +29,10 @@ from loss_slam_cli.encoder.train.loss import DINOLoss, LossStats, koleo_loss
 from loss_slam_cli.encoder.train.multicrop import MultiCrop
 from loss_slam_cli.encoder.train.schedules import CosineSchedule, LinearWarmup
 from loss_slam_cli.encoder.vit import VisionTransformer
-from loss_slam_cli.encoder.weights import Checkpoint, load_into
+from loss_slam_cli.encoder.weights import Checkpoint, load_into, load_torch_file
 from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.formats.train_checkpoint import TrainCheckpoint
+from loss_slam_cli.formats.validation import parse
 
 CHECKPOINT_FORMAT = "loss-slam/dino-train-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -231,13 +233,12 @@ class DINOTrainer:
         write_bytes_atomic(path, buf.getvalue())
 
     def load_checkpoint(self, path: str | Path) -> None:
+        """Resume from a checkpoint (loaded with weights_only=True: a planted pickle is refused, not run)."""
         path = Path(path)
-        try:
-            st = torch.load(path, map_location="cpu", weights_only=False)
-        except Exception as exc:  # torch raises many kinds for a damaged file
-            raise InputError(path, f"cannot read the training checkpoint ({type(exc).__name__})") from None
+        st = load_torch_file(path, "train-encoder checkpoint")
         if not isinstance(st, dict) or st.get("format") != CHECKPOINT_FORMAT:
-            raise InputError(path, "not a train-encoder checkpoint")
+            raise InputError(path, "not a train-encoder checkpoint (pass another --checkpoint, or --restart)")
+        parse(TrainCheckpoint, st, path)
         mine = asdict(self.cfg)
         theirs = st["config"]
         # steps may be raised to train longer; anything else must match
@@ -249,14 +250,18 @@ class DINOTrainer:
             raise UsageError(f"{path}: the checkpoint started from other --init weights; use the same, or --restart")
         if st["data_fingerprint"] != self.fingerprint:
             raise UsageError(f"{path}: the checkpoint was trained on other data; use the same DATA, or --restart")
-        self.student.load_state_dict(st["student"])
-        self.teacher.load_state_dict(st["teacher"])
-        self.student_head.load_state_dict(st["student_head"])
-        self.teacher_head.load_state_dict(st["teacher_head"])
-        self.optimizer.load_state_dict(st["optimizer"])
-        self.loss.center.copy_(st["center"])
+        try:
+            self.student.load_state_dict(st["student"])
+            self.teacher.load_state_dict(st["teacher"])
+            self.student_head.load_state_dict(st["student_head"])
+            self.teacher_head.load_state_dict(st["teacher_head"])
+            self.optimizer.load_state_dict(st["optimizer"])
+            self.loss.center.copy_(st["center"])
+            self.history = [StepRecord(**r) for r in st["history"]]
+        except (RuntimeError, ValueError, TypeError, KeyError) as exc:
+            raise InputError(path, f"damaged train-encoder checkpoint ({type(exc).__name__}: "
+                                   f"{str(exc).strip().splitlines()[0][:100]}); pass --restart") from None
         self.step = int(st["step"])
-        self.history = [StepRecord(**r) for r in st["history"]]
         self.resumed_from = self.step
 
     # ---- the loop ------------------------------------------------------------------------------------
