@@ -29,6 +29,9 @@ app = typer.Typer(
 )
 
 
+_state = {"debug": False}  # set by the root callback, read by main() when an error reaches it
+
+
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"loss-slam {__version__}")
@@ -42,9 +45,11 @@ def _root(
         None, "--config", "-c", help="TOML file with \\[dataset], \\[extract], \\[segment], \\[slam], \\[eval] sections (CLI flags win)."
     ),
     version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+    debug: bool = typer.Option(False, "--debug", help="Show the Python traceback of an error (for bug reports)."),
 ) -> None:
     from loss_slam_cli.config import load_config
 
+    _state["debug"] = debug
     ctx.obj = load_config(config)
 
 
@@ -76,19 +81,61 @@ def _show_notices() -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: one-line errors and exit codes instead of tracebacks.
+    """Entry point: one line on stderr and an exit code for every failure; a traceback only with --debug.
 
-    Typer (standalone mode) handles usage errors, --help and exits itself; what reaches here is ours."""
+    Typer (standalone mode) handles usage errors, --help and exits itself; what reaches here is ours:
+    LossSlamError (its own exit code), OSError (a file system refusing: exit 1) and, last, anything
+    unexpected, which is a bug: "internal error", exit 1."""
     from loss_slam_cli.errors import LossSlamError
 
     _show_notices()
+    _state["debug"] = False
     try:
         app(args=argv, prog_name="loss-slam")
-    except LossSlamError as exc:
-        typer.echo(f"loss-slam: error: {exc}", err=True)
-        sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         typer.echo("loss-slam: interrupted", err=True)
         sys.exit(130)
     except BrokenPipeError:
         sys.exit(0)
+    except Exception as exc:  # noqa: BLE001 - the one place where every failure becomes one line
+        if _state["debug"]:
+            raise
+        message, code = _one_line(exc, LossSlamError)
+        typer.echo(f"loss-slam: error: {message}", err=True)
+        sys.exit(code)
+
+
+def _one_line(exc: Exception, known: type[Exception]) -> tuple[str, int]:
+    """What the user is told about `exc`, and the exit code."""
+    if isinstance(exc, known):
+        return " ".join(str(exc).split()) or type(exc).__name__, int(getattr(exc, "exit_code", 1))
+    if isinstance(exc, OSError):
+        return _os_error(exc), 1
+    where = _where(exc)
+    return (f"internal error: {type(exc).__name__}: {' '.join(str(exc).split())[:200]}{where} "
+            "(a bug in loss-slam: rerun with --debug and report the traceback)"), 1
+
+
+def _os_error(exc: OSError) -> str:
+    import errno
+
+    reason = {errno.ENOSPC: "no space left on the device", errno.EROFS: "read-only file system",
+              errno.EACCES: "permission denied", errno.EPERM: "operation not permitted",
+              errno.EISDIR: "is a folder, expected a file", errno.ENOTDIR: "a part of the path is a file, not a folder",
+              errno.ENOENT: "no such file or folder", errno.EEXIST: "already exists"}.get(exc.errno or -1)
+    if exc.errno == errno.EEXIST and exc.filename is not None and not Path(exc.filename).is_dir():
+        reason = "is a file, expected a folder"
+    reason = reason or exc.strerror or type(exc).__name__
+    paths = [p for p in (exc.filename, exc.filename2) if p is not None]
+    return f"{' -> '.join(map(str, paths))}: {reason}" if paths else f"{reason} ({' '.join(str(exc).split())[:120]})"
+
+
+def _where(exc: Exception) -> str:
+    import traceback
+
+    frames = traceback.extract_tb(exc.__traceback__)
+    ours = [f for f in frames if "loss_slam_cli" in f.filename]
+    if not ours:
+        return ""
+    last = ours[-1]
+    return f" at {Path(last.filename).name}:{last.lineno}"
