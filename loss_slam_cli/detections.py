@@ -31,6 +31,7 @@ from loss_slam_cli.errors import InputError
 from loss_slam_cli.formats.detections import COORDINATE_FRAMES, SCHEMA, UNITS, VERSION, DetectionsHeader, FrameRecord
 from loss_slam_cli.formats.validation import parse, parse_json
 from loss_slam_cli.input_files import read_text
+from loss_slam_cli.plausibility import check_detection_frames
 
 
 @dataclass
@@ -152,6 +153,7 @@ def read_detections(path: str | Path) -> DetectionsFile:
             if len(o.latent) != dim:
                 raise InputError(path, f"line {lineno}: objects[{i}].latent of length {len(o.latent)}, header says {dim}")
         frames.append(_frame(record))
+    check_detection_frames(frames, dim, path)
     return DetectionsFile(raw_header, frames)
 
 
