@@ -83,15 +83,27 @@ def _show_notices() -> None:
 def main(argv: list[str] | None = None) -> None:
     """Entry point: one line on stderr and an exit code for every failure; a traceback only with --debug.
 
-    Typer (standalone mode) handles usage errors, --help and exits itself; what reaches here is ours:
-    LossSlamError (its own exit code), OSError (a file system refusing: exit 1) and, last, anything
-    unexpected, which is a bug: "internal error", exit 1."""
+    Usage errors (an unknown option, a value of the wrong type) are one line too, exit 2; LossSlamError has
+    its own exit code; OSError (a file system refusing) is exit 1; anything else is a bug: "internal error",
+    exit 1."""
+    from typer._click import exceptions as click_exceptions
+
     from loss_slam_cli.errors import LossSlamError
 
     _show_notices()
     _state["debug"] = False
     try:
-        app(args=argv, prog_name="loss-slam")
+        code = app(args=argv, prog_name="loss-slam", standalone_mode=False)
+        sys.exit(code if isinstance(code, int) else 0)
+    except click_exceptions.NoArgsIsHelpError as exc:
+        typer.echo(exc.format_message())
+        sys.exit(exc.exit_code)
+    except click_exceptions.UsageError as exc:
+        typer.echo(f"loss-slam: error: {_usage_line(exc)}", err=True)
+        sys.exit(exc.exit_code)
+    except click_exceptions.ClickException as exc:
+        typer.echo(f"loss-slam: error: {' '.join(exc.format_message().split())}", err=True)
+        sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         typer.echo("loss-slam: interrupted", err=True)
         sys.exit(130)
@@ -103,6 +115,14 @@ def main(argv: list[str] | None = None) -> None:
         message, code = _one_line(exc, LossSlamError)
         typer.echo(f"loss-slam: error: {message}", err=True)
         sys.exit(code)
+
+
+def _usage_line(exc: Exception) -> str:
+    """A click usage error as one line, with where to read the options."""
+    message = " ".join(exc.format_message().split())  # type: ignore[attr-defined]
+    ctx = getattr(exc, "ctx", None)
+    command = ctx.command_path if ctx is not None else "loss-slam"
+    return f"{message} (see '{command} --help')"
 
 
 def _one_line(exc: Exception, known: type[Exception]) -> tuple[str, int]:
