@@ -221,8 +221,9 @@ def test_slam_report_says_complete(data, tmp_path, capsys):
 
 @PIPELINE
 def test_slam_principal_point_outside_the_image(data, tmp_path, capsys):
-    assert_clean_error(run_cli(capsys, "slam", data, "--intrinsics", "262.5,262.5,900,700", "--run", tmp_path / "run",
-                               "--no-progress"), "principal point")
+    fast = write(tmp_path / "fast.toml", '[extract]\nencoder = "classic"\npreset = "fast"\nevery = 4\n[segment]\npreset = "fast"\n')
+    assert_clean_error(run_cli(capsys, "--config", fast, "slam", data, "--intrinsics", "262.5,262.5,900,700",
+                               "--run", tmp_path / "run", "--no-progress"), "principal point")
 
 
 @PIPELINE
@@ -255,6 +256,8 @@ EXPERIMENT = [
 @pytest.mark.parametrize("args, named", EXPERIMENT, ids=[" ".join(a) for a, _ in EXPERIMENT])
 def test_experiment_option(data, tmp_path, capsys, args, named):
     args = [str(tmp_path / a) if a.endswith(".jsonl") else a for a in args]
+    if "--detections" not in args:  # the front end is not what is tested (and takes minutes)
+        args = [*args, "--detections", "oracle"]
     assert_clean_error(run_cli(capsys, "experiment", "noise-sweep", data, "--out", tmp_path / "out", "--no-progress",
                                *args), named)
 
