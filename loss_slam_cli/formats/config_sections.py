@@ -11,7 +11,7 @@ import dataclasses
 import functools
 import typing
 from pathlib import PurePath
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
@@ -46,6 +46,10 @@ BOUNDS: dict[str, dict[str, Any]] = {
     "sim": {"seed": GE0, "frames": GE1, "loops": GE1, "width": Field(ge=8), "height": Field(ge=8),
             "objects": GE0, "odom_noise": GE0, "camera_height": GT0, "image_noise": GE0, "max_range": GT0},
 }
+# strings with a fixed set of values that no other check looks at for every encoder
+CHOICES: dict[str, dict[str, tuple[str, ...]]] = {
+    "extract": {"dtype": ("auto", "float32", "bfloat16"), "facet": ("key", "query", "value", "token")},
+}
 # lists of a fixed length (or empty: "from the source")
 LENGTHS: dict[str, dict[str, tuple[int, ...]]] = {
     "dataset": {"intrinsics": (0, 4)},
@@ -74,6 +78,8 @@ def section_model(name: str, section_type: type) -> type[BaseModel]:
         kind = hints[f.name]
         if f.name in bounds:
             kind = Annotated[kind, bounds[f.name]]
+        if f.name in CHOICES.get(name, {}):
+            kind = Literal[CHOICES[name][f.name]]  # type: ignore[valid-type]
         definitions[f.name] = (kind, ...)
     return create_model(f"{section_type.__name__}Model", __config__=ConfigDict(strict=True, extra="forbid"),
                         **definitions)

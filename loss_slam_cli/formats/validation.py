@@ -43,12 +43,21 @@ class Open(BaseModel):
     model_config = ConfigDict(strict=True, extra="allow")
 
 
+_TYPE_TAGS = {"str", "int", "float", "bool", "list", "dict", "none", "tuple"}
+
+
+def _is_tag(part: Any) -> bool:
+    """pydantic's names of union members and validators in an error location (`str`, `RleMask`, ...)."""
+    text = str(part)
+    return text in _TYPE_TAGS or text[:1].isupper() or "[" in text or text.startswith(("function-", "constrained-"))
+
+
 def _location(loc: tuple[Any, ...]) -> str:
     out = ""
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif not str(part).startswith(("function-", "constrained-")):
+        elif not _is_tag(part):
             out += f".{part}" if out else str(part)
     return out
 
@@ -61,7 +70,8 @@ def _shown(value: Any) -> str:
 def describe(exc: ValidationError, where: str = "") -> str:
     """The first problem of a validation error as one line: `where: key: problem (got VALUE)`."""
     errors = exc.errors(include_url=False)
-    first = errors[0]
+    # of a union's failed members, the deepest error says most (`mask.counts: missing`, not `mask: not a str`)
+    first = max(errors, key=lambda e: len([p for p in e["loc"] if not _is_tag(p)]))
     message = str(first["msg"])
     message = message.removeprefix("Value error, ")
     message = message[:1].lower() + message[1:]
