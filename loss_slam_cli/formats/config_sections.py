@@ -85,6 +85,12 @@ def section_model(name: str, section_type: type) -> type[BaseModel]:
                         **definitions)
 
 
+def _check_together(name: str, values: dict[str, Any]) -> None:
+    """Rules over two keys of a section."""
+    if name == "train" and values["embed_dim"] % values["num_heads"]:
+        raise SectionError(f"num_heads: {values['num_heads']} heads do not divide embed_dim {values['embed_dim']}")
+
+
 def check_section(name: str, section: Any) -> Any:
     """`section` (a config dataclass) with its values checked and numbers normalised (1 -> 1.0 for floats)."""
     model = section_model(name, type(section))
@@ -97,6 +103,7 @@ def check_section(name: str, section: Any) -> Any:
         if len(values[key]) not in allowed:
             sizes = " or ".join(str(n) for n in allowed)
             raise SectionError(f"{key}: needs {sizes} values, not {len(values[key])}")
+    _check_together(name, values)
     floats = {k: getattr(checked, k) for k, v in values.items()
               if isinstance(getattr(checked, k), float) and not isinstance(v, float)}
     return dataclasses.replace(section, **floats) if floats else section
