@@ -298,3 +298,17 @@ def test_segment_closed_set_file_is_a_folder(data, tmp_path, capsys):
     (tmp_path / "ext.jsonl").mkdir()
     assert_clean_error(run_cli(capsys, "segment", tmp_path / "run", data, "--detections", tmp_path / "ext.jsonl",
                                "--no-progress"), "ext.jsonl")
+
+
+@PIPELINE
+def test_segment_second_writer_is_refused(data, fast, features, tmp_path, capsys):
+    from loss_slam_cli.run_lock import RunLock
+
+    run = copy_run(features, tmp_path)
+    with RunLock(run, command="loss-slam segment other"):
+        import subprocess
+        import sys
+
+        r = subprocess.run([sys.executable, "-m", "loss_slam_cli", "--config", str(fast), "segment", str(run),
+                            "--no-progress"], capture_output=True, text=True)
+    assert r.returncode != 0 and "loss-slam segment other" in r.stderr

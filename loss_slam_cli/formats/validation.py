@@ -72,17 +72,17 @@ def describe(exc: ValidationError, where: str = "") -> str:
     errors = exc.errors(include_url=False)
     # of a union's failed members, the deepest error says most (`mask.counts: missing`, not `mask: not a str`)
     first = max(errors, key=lambda e: len([p for p in e["loc"] if not _is_tag(p)]))
-    message = str(first["msg"])
-    message = message.removeprefix("Value error, ")
+    message = str(first["msg"]).removeprefix("Value error, ")
     message = message[:1].lower() + message[1:]
-    if first["type"] == "missing":
+    kind = first["type"]
+    if kind == "missing":
         message = "required key is missing"
-    elif first["type"] == "extra_forbidden":
+    elif kind == "extra_forbidden":
         message = "unknown key"
-    elif "input" in first and first["type"] not in ("too_short", "too_long"):
+    elif kind in ("too_short", "too_long"):
+        message = message.removeprefix("list ").replace(" after validation,", ",")
+    elif "input" in first and kind != "value_error":  # a value error's message names the value itself
         message += f" (got {_shown(first['input'])})"
-    elif first["type"] in ("too_short", "too_long"):
-        message = message.replace("List should", "should").replace("after validation, ", "")
     more = f" (+{len(errors) - 1} more problems)" if len(errors) > 1 else ""
     key = _location(tuple(first["loc"]))
     return ": ".join(p for p in (where, key, message + more) if p)
