@@ -94,6 +94,8 @@ def main(argv: list[str] | None = None) -> None:
     _state["debug"] = False
     try:
         code = app(args=argv, prog_name="loss-slam", standalone_mode=False)
+        if code == 130:  # typer's answer to Ctrl-C
+            typer.echo("loss-slam: interrupted", err=True)
         sys.exit(code if isinstance(code, int) else 0)
     except click_exceptions.NoArgsIsHelpError as exc:
         typer.echo(exc.format_message())
@@ -104,7 +106,7 @@ def main(argv: list[str] | None = None) -> None:
     except click_exceptions.ClickException as exc:
         typer.echo(f"loss-slam: error: {' '.join(exc.format_message().split())}", err=True)
         sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, typer.Abort):
         typer.echo("loss-slam: interrupted", err=True)
         sys.exit(130)
     except BrokenPipeError:
