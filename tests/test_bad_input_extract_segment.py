@@ -312,3 +312,39 @@ def test_segment_second_writer_is_refused(data, fast, features, tmp_path, capsys
         r = subprocess.run([sys.executable, "-m", "loss_slam_cli", "--config", str(fast), "segment", str(run),
                             "--no-progress"], capture_output=True, text=True)
     assert r.returncode != 0 and "loss-slam segment other" in r.stderr
+
+
+def _dataset_copy(data, tmp_path, change):
+    import cv2
+
+    copy = shutil.copytree(data, tmp_path / "copy")
+    for png in sorted((copy / "depth").glob("*.png")):
+        change(png, cv2)
+    return copy
+
+
+@PIPELINE
+def test_segment_all_zero_depth_is_said(data, fast, features, tmp_path, capsys):
+    def zero(png, cv2):
+        cv2.imwrite(str(png), np.zeros_like(cv2.imread(str(png), cv2.IMREAD_UNCHANGED)))
+
+    copy = _dataset_copy(data, tmp_path, zero)
+    r = run_cli(capsys, "--config", fast, "segment", copy_run(features, tmp_path), copy, "--no-progress")
+    notes = [ln for ln in r.stderr.splitlines() if ln.startswith("loss-slam: note:")]
+    assert any("depth" in ln for ln in notes), r.stderr
+
+
+@PIPELINE
+def test_segment_a_frame_of_another_size(data, fast, features, tmp_path, capsys):
+    def grow_one(png, cv2):
+        if png.name == sorted(p.name for p in png.parent.glob("*.png"))[3]:
+            img = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+            cv2.imwrite(str(png), cv2.resize(img, (img.shape[1] * 2, img.shape[0] * 2), interpolation=cv2.INTER_NEAREST))
+            rgb = png.parent.parent / "rgb" / png.name
+            if rgb.exists():
+                im = cv2.imread(str(rgb))
+                cv2.imwrite(str(rgb), cv2.resize(im, (im.shape[1] * 2, im.shape[0] * 2)))
+
+    copy = _dataset_copy(data, tmp_path, grow_one)
+    assert_clean_error(run_cli(capsys, "--config", fast, "segment", copy_run(features, tmp_path), copy, "--no-progress"),
+                       "frame 3", "320x240")
