@@ -130,7 +130,8 @@ def _usage_line(exc: Exception) -> str:
 def _one_line(exc: Exception, known: type[Exception]) -> tuple[str, int]:
     """What the user is told about `exc`, and the exit code."""
     if isinstance(exc, known):
-        return " ".join(str(exc).split()) or type(exc).__name__, int(getattr(exc, "exit_code", 1))
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]  # one line, inner spacing kept
+        return " ".join(lines) or type(exc).__name__, int(getattr(exc, "exit_code", 1))
     if isinstance(exc, OSError):
         return _os_error(exc), 1
     where = _where(exc)
