@@ -58,6 +58,7 @@ def noise_sweep(
     from loss_slam_cli.pipeline.distributed.units import UnitsFailed
     from loss_slam_cli.pipeline.experiment import SweepInputs, parse_multipliers, sweep_units
     from loss_slam_cli.pipeline.layout import RunLayout
+    from loss_slam_cli.run_lock import RunLock
     from loss_slam_cli.pipeline.slam_run import prepare_run
     from loss_slam_cli.pipeline.sweep_cells import CellStore, inputs_key
     from loss_slam_cli.pipeline.sweep_run import run_sweep_units, write_sweep_outputs
@@ -70,28 +71,29 @@ def noise_sweep(
     units = sweep_units(ms, list(range(seeds)), [v.strip() for v in variants.split(",") if v.strip()])
     cfg = dataclasses.replace(ctx.obj, dataset=dataset, slam=override(ctx.obj.slam, detections=detections))
     out_dir = out if out is not None else Path("runs") / f"{dataset_path.resolve().name}-noise-sweep"
-    prep = prepare_run(dataset_path, RunLayout(out_dir), cfg, progress, with_odometry=False,
-                       require_groundtruth="the noise sweep perturbs ground-truth motion")
-    inputs = SweepInputs(prep.detections, prep.groundtruth, cfg.slam, prep.focal_length, geometric_backend, cfg.eval.t_max_diff)
-    store = CellStore(out_dir, inputs_key(inputs, prep.detections_path))
-    outcome = run_sweep_units(inputs, units, store, ray, progress)
-    if outcome.failures:
-        raise UnitsFailed("runs", outcome.failures, len(units), store.root)
-    meta = {
-        "dataset": str(dataset_path),
-        "detections": f"{prep.detections_path} ({prep.detections_source})",
-        "keyframes": len(prep.detections.frames),
-        "seeds": seeds,
-        "multipliers": ms,
-        "base_std": cfg.slam.noisy_gt_base_std,
-        "geometric_backend": geometric_backend,
-        "ape": "translation RMSE vs ground truth; headline unaligned (all runs start at the ground-truth first pose)",
-    }
-    markdown = write_sweep_outputs(out_dir, meta, [outcome.cells[u] for u in units], cfg.slam, outcome)
-    console = Console()
-    console.print(Markdown(markdown))
-    console.print(f"wrote {out_dir / 'noise_sweep.md'} and {out_dir / 'noise_sweep.json'} "
-                  f"({outcome.computed} runs computed, {outcome.reused} reused; {outcome.runner})")
+    with RunLock(out_dir):  # one writer: the front end's files and the cells
+        prep = prepare_run(dataset_path, RunLayout(out_dir), cfg, progress, with_odometry=False,
+                           require_groundtruth="the noise sweep perturbs ground-truth motion")
+        inputs = SweepInputs(prep.detections, prep.groundtruth, cfg.slam, prep.focal_length, geometric_backend, cfg.eval.t_max_diff)
+        store = CellStore(out_dir, inputs_key(inputs, prep.detections_path))
+        outcome = run_sweep_units(inputs, units, store, ray, progress)
+        if outcome.failures:
+            raise UnitsFailed("runs", outcome.failures, len(units), store.root)
+        meta = {
+            "dataset": str(dataset_path),
+            "detections": f"{prep.detections_path} ({prep.detections_source})",
+            "keyframes": len(prep.detections.frames),
+            "seeds": seeds,
+            "multipliers": ms,
+            "base_std": cfg.slam.noisy_gt_base_std,
+            "geometric_backend": geometric_backend,
+            "ape": "translation RMSE vs ground truth; headline unaligned (all runs start at the ground-truth first pose)",
+        }
+        markdown = write_sweep_outputs(out_dir, meta, [outcome.cells[u] for u in units], cfg.slam, outcome)
+        console = Console()
+        console.print(Markdown(markdown))
+        console.print(f"wrote {out_dir / 'noise_sweep.md'} and {out_dir / 'noise_sweep.json'} "
+                      f"({outcome.computed} runs computed, {outcome.reused} reused; {outcome.runner})")
 
 
 def register(app: typer.Typer) -> None:

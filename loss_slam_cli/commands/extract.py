@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from loss_slam_cli.commands.dataset_options import dataset_options
-from loss_slam_cli.commands.run_folder import RUN_PANEL, old_out_option, overwrite_option, run_option, settle_run
+from loss_slam_cli.commands.run_folder import RUN_PANEL, old_out_option, overwrite_option, run_option, settled_run
 from loss_slam_cli.config import DatasetConfig
 from loss_slam_cli.pipeline.distributed.session import RAY_HELP
 
@@ -67,7 +67,7 @@ def register(app: typer.Typer) -> None:
         """
         from rich.console import Console
 
-        from loss_slam_cli.datasets import open_sequence
+        from loss_slam_cli.pipeline.checked_sequence import open_checked
         from loss_slam_cli.pipeline import preflight
         from loss_slam_cli.pipeline.front_end import run_extract_stage
         from loss_slam_cli.pipeline.run_inputs import record_inputs
@@ -83,13 +83,13 @@ def register(app: typer.Typer) -> None:
             from loss_slam_cli.pipeline.distributed.session import require_ray
 
             require_ray()
-        layout, path, cfg = settle_run(ctx, dataset_path, run if run is not None else out, flags, overwrite)
-        preflight.check_writable(layout.root)
-        with open_sequence(path, cfg.dataset) as sequence:  # first: a bad path fails before weights are read
-            result = run_extract_stage(
-                layout, sequence, cfg, overwrite=overwrite, progress=progress,
-                on_ready=lambda: record_inputs(layout, path, sequence.format, cfg, ["extract"]), ray_address=ray,
-            )
+        with settled_run(ctx, dataset_path, run if run is not None else out, flags, overwrite) as (layout, path, cfg):
+            preflight.check_writable(layout.root)
+            with open_checked(path, cfg.dataset) as sequence:  # first: a bad path fails before weights are read
+                result = run_extract_stage(
+                    layout, sequence, cfg, overwrite=overwrite, progress=progress,
+                    on_ready=lambda: record_inputs(layout, path, sequence.format, cfg, ["extract"]), ray_address=ray,
+                )
         m = result.manifest
         enc = m["encoder"]
         speed = f", {result.seconds_per_frame:.2f} s/frame" if result.seconds_per_frame else ""

@@ -4,11 +4,12 @@ release) and `--overwrite`, and the settling of a command's settings against the
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from contextlib import contextmanager
+from typing import Any, Iterator
 
 import typer
 
-from loss_slam_cli.errors import UsageError
+from loss_slam_cli.errors import InputError, UsageError
 
 RUN_PANEL = "Run"
 RUN_HELP = "Run folder: features, detections, outputs and the record of the run's inputs. \\[default: runs/<dataset name>]"
@@ -27,16 +28,22 @@ def overwrite_option() -> Any:
     return typer.Option(False, "--overwrite", help=OVERWRITE_HELP, rich_help_panel=RUN_PANEL)
 
 
-def settle_run(ctx: typer.Context, dataset_path: Path | None, run: Path | None, flags: dict[str, dict[str, Any]], overwrite: bool):
-    """(RunLayout, dataset path, Config) for a stage command: the run's record, the --config file, the flags."""
+@contextmanager
+def settled_run(ctx: typer.Context, dataset_path: Path | None, run: Path | None, flags: dict[str, dict[str, Any]], overwrite: bool):
+    """(RunLayout, dataset path, Config) for a stage command, with the run folder locked for this one writer:
+    the run's record, the --config file and the flags settled (pipeline/run_inputs.py)."""
     from loss_slam_cli.pipeline.layout import RunLayout, default_run
     from loss_slam_cli.pipeline.run_inputs import settle_inputs
+    from loss_slam_cli.run_lock import RunLock
 
     if run is None:
         if dataset_path is None:
             raise UsageError("give the DATASET, or --run RUN for a run folder that records it")
         run = default_run(dataset_path)
     layout = RunLayout(run)
-    flags = dict(flags, dataset=ctx.meta.get("dataset_flags", {}))
-    path, cfg = settle_inputs(layout, dataset_path, ctx.obj, flags, overwrite)
-    return layout, path, cfg
+    if layout.root.exists() and not layout.root.is_dir():
+        raise InputError(layout.root, "the run folder is a file")
+    with RunLock(layout.root):
+        flags = dict(flags, dataset=ctx.meta.get("dataset_flags", {}))
+        path, cfg = settle_inputs(layout, dataset_path, ctx.obj, flags, overwrite)
+        yield layout, path, cfg

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from loss_slam_cli.commands.dataset_options import dataset_options
-from loss_slam_cli.commands.run_folder import overwrite_option, run_option, settle_run
+from loss_slam_cli.commands.run_folder import overwrite_option, run_option, settled_run
 from loss_slam_cli.config import DatasetConfig
 from loss_slam_cli.errors import InputError, UsageError
 
@@ -114,7 +114,7 @@ def register(app: typer.Typer) -> None:
         from rich.table import Table
 
         from loss_slam_cli.config import override
-        from loss_slam_cli.datasets import open_sequence
+        from loss_slam_cli.pipeline.checked_sequence import open_checked
         from loss_slam_cli.pipeline import preflight
         from loss_slam_cli.pipeline.front_end import run_segment_stage
         from loss_slam_cli.pipeline.run_inputs import record_inputs
@@ -140,13 +140,13 @@ def register(app: typer.Typer) -> None:
         apply_preset(override(ctx.obj.segment, **flags["segment"]))  # bad options fail before the run folder is read
         if detections is not None and not detections.is_file():
             raise InputError(detections, "no such detections file (--detections)")
-        layout, path, run_cfg = settle_run(ctx, dataset_path, run, flags, overwrite)
-        cfg = apply_preset(run_cfg.segment)
-        preflight.check_writable(layout.root)
-        with open_sequence(path, run_cfg.dataset) as sequence:
-            preflight.check_intrinsics(sequence, str(path))
-            record_inputs(layout, path, sequence.format, run_cfg, ["segment"])
-            report = run_segment_stage(layout, sequence, run_cfg, progress=progress, overlays=overlays, out=out)
+        with settled_run(ctx, dataset_path, run, flags, overwrite) as (layout, path, run_cfg):
+            cfg = apply_preset(run_cfg.segment)
+            preflight.check_writable(layout.root)
+            with open_checked(path, run_cfg.dataset) as sequence:
+                preflight.check_intrinsics(sequence, str(path))
+                record_inputs(layout, path, sequence.format, run_cfg, ["segment"])
+                report = run_segment_stage(layout, sequence, run_cfg, progress=progress, overlays=overlays, out=out)
 
         table = Table(title=f"segment ({report.mode}, preset {cfg.preset})", show_header=False)
         table.add_column(style="bold")

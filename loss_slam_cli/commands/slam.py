@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from loss_slam_cli.commands.dataset_options import dataset_options
-from loss_slam_cli.commands.run_folder import overwrite_option, run_option, settle_run
+from loss_slam_cli.commands.run_folder import overwrite_option, run_option, settled_run
 from loss_slam_cli.config import DatasetConfig
 
 _DA = "Data association"
@@ -79,18 +79,18 @@ def register(app: typer.Typer) -> None:
             "extract": dict(encoder=encoder, weights=None if weights is None else str(weights), download=download, preset=preset, every=every),
             "segment": dict(preset=preset),
         }
-        layout, path, cfg = settle_run(ctx, dataset_path, run, flags, overwrite)
-        stages = ["slam"] if cfg.slam.detections else ["extract", "segment", "slam"]
-        outcome = run_slam(
-            path, layout.root, cfg, progress=progress, overwrite=overwrite,
-            on_ready=lambda fmt: record_inputs(layout, path, fmt, cfg, stages),
-        )
-        if rerun is not None:
-            from loss_slam_cli.views import write_rrd
+        with settled_run(ctx, dataset_path, run, flags, overwrite) as (layout, path, cfg):
+            stages = ["slam"] if cfg.slam.detections else ["extract", "segment", "slam"]
+            outcome = run_slam(
+                path, layout.root, cfg, progress=progress, overwrite=overwrite,
+                on_ready=lambda fmt: record_inputs(layout, path, fmt, cfg, stages),
+            )
+            if rerun is not None:
+                from loss_slam_cli.views import write_rrd
 
-            outcome.paths["rerun"] = write_rrd(layout.root, rerun)
-        if mcap:
-            from loss_slam_cli.views import write_map_mcap
+                outcome.paths["rerun"] = write_rrd(layout.root, rerun)
+            if mcap:
+                from loss_slam_cli.views import write_map_mcap
 
-            outcome.paths["mcap"] = write_map_mcap(layout.root)
+                outcome.paths["mcap"] = write_map_mcap(layout.root)
         Console().print(summary_table(outcome.report, outcome.paths))

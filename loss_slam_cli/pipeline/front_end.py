@@ -36,8 +36,14 @@ def run_extract_stage(
 def run_segment_stage(layout: RunLayout, sequence, cfg: Config, progress: bool = True, overlays: Path | None = None, out: Path | None = None):
     """Detections of every keyframe in the feature store (or of an external detector's file); returns
     segment.run.SegmentReport."""
+    from loss_slam_cli.plausibility import check_same_dataset
     from loss_slam_cli.segment.run import segment_run
 
+    store = FeatureStore(layout.root)
+    if store.exists():  # features of another recording must not be paired with this one's depth
+        manifest = store.read_manifest()
+        check_same_dataset(manifest.get("dataset"), sequence.path, len(sequence), sequence.timestamps,
+                           manifest.get("timestamps"), store.root / "manifest.json")
     return segment_run(
         layout.root, sequence.path, cfg.dataset, cfg.segment, overlays_dir=overlays,
         progress=progress, out=out, sequence=sequence,

@@ -19,13 +19,14 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from loss_slam_cli import formats
 from loss_slam_cli.atomic import write_bytes_atomic
 from loss_slam_cli.pipeline.layout import RunLayout
 from loss_slam_cli.slam.backend import SlamResult
 from loss_slam_cli.trajectory import Trajectory, format_tum
 
 LANDMARKS_SCHEMA = "loss-slam/landmarks"
-REPORT_SCHEMA = "loss-slam/slam-report"
+
 VERSION = 1
 
 
@@ -83,10 +84,9 @@ def write_outputs(
     documents: dict[str, tuple[Path, bytes]] = {
         "trajectory": (layout.trajectory, format_tum(result.trajectory, header=header).encode()),
         "odometry": (layout.odometry, format_tum(result.odometry, header=f"{header}\nodometry used by the run, at the same keyframes").encode()),
-        "landmarks": (layout.landmarks, (json.dumps(landmarks_document(result, latent_dim), indent=1) + "\n").encode()),
+        "landmarks": (layout.landmarks, (json.dumps(formats.landmarks_document(landmarks_document(result, latent_dim)), indent=1) + "\n").encode()),
     }
-    body = {"schema": REPORT_SCHEMA, "version": VERSION, "complete": True, **report}
-    report_bytes = (json.dumps(body, indent=2) + "\n").encode()
+    report_bytes = (json.dumps(formats.report_document(report, complete=True), indent=2) + "\n").encode()
     layout.report.unlink(missing_ok=True)
     layout.map_png.unlink(missing_ok=True)  # an earlier run's
     for path, data in documents.values():

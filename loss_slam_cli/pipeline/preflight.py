@@ -31,6 +31,9 @@ def check_odometry(cfg: Config, sequence, dataset_name: str) -> str:
 
 
 def check_intrinsics(sequence, dataset_name: str) -> None:
-    """The front end lifts masks to 3-D: it needs K."""
+    """The front end lifts masks to 3-D: it needs K, and a K that fits the images."""
+    from loss_slam_cli.plausibility import check_intrinsics as check_fits
+
     if sequence.K is None:  # readers raise their own, more precise error where they can
         raise UsageError(f"{dataset_name}: no camera intrinsics: pass --intrinsics fx,fy,cx,cy ([dataset] intrinsics)")
+    check_fits(sequence.K, sequence.image_size, dataset_name)

@@ -21,7 +21,7 @@ from typing import Any, Iterable
 
 from loss_slam_cli import __version__
 from loss_slam_cli.atomic import write_text_atomic
-from loss_slam_cli.config import Config, to_toml
+from loss_slam_cli.config import Config, override, to_toml
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.pipeline.layout import RunLayout
 
@@ -126,13 +126,12 @@ def _carried(stored: Config, now: Config, section: str):
 
 
 def _apply(cfg: Config, given: dict[str, dict[str, Any]]) -> Config:
-    return dataclasses.replace(cfg, **{s: dataclasses.replace(getattr(cfg, s), **given[s]) for s in RECORDED_SECTIONS})
+    """The given settings over `cfg`, each checked (type and range) as a flag is."""
+    return dataclasses.replace(cfg, **{s: override(getattr(cfg, s), **given[s]) for s in RECORDED_SECTIONS})
 
 
 def _conflicts(stored: RunInputs, dataset_path: Path | None, given: dict[str, dict[str, Any]]) -> list[str]:
-    out = []
-    if dataset_path is not None and dataset_path.resolve() != stored.dataset_path.resolve():
-        out.append(f"this run was made from {stored.dataset_path}, not {dataset_path}")
+    out = []  # another dataset path is checked once it is open (a moved copy of the recording is the same one)
     for section in sorted(stored.stages & set(CACHED_SECTIONS), key=CACHED_SECTIONS.index):
         recorded = dataclasses.asdict(getattr(stored.config, section))
         for key, value in given[section].items():

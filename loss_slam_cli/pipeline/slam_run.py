@@ -37,6 +37,7 @@ from loss_slam_cli.odometry.keyframes import parse_odometry_spec
 from loss_slam_cli.trajectory import Trajectory
 
 ORACLE_FILE = "detections_oracle.jsonl"
+MIN_KEYFRAMES = 3  # fewer give no SE(3) alignment and no map worth the name
 
 
 @dataclass
@@ -119,13 +120,13 @@ def prepare_run(
     """Open the dataset once, check what can be checked, run the front end where needed, read the detections
     and the odometry at their stamps. `on_ready(dataset_format)` runs after the checks, before any long work;
     `require_groundtruth` names what needs ground truth, if anything does."""
-    from loss_slam_cli.datasets import open_sequence
+    from loss_slam_cli.pipeline.checked_sequence import open_checked
 
     t0 = time.perf_counter()
     check_back_end_options(cfg.slam)
     given = given_detections(dataset_path, cfg.slam.detections)
     preflight.check_writable(layout.root)
-    with open_sequence(dataset_path, cfg.dataset) as sequence:
+    with open_checked(dataset_path, cfg.dataset) as sequence:
         if with_odometry:
             preflight.check_odometry(cfg, sequence, str(dataset_path))
         if require_groundtruth and sequence.groundtruth is None:
@@ -166,6 +167,9 @@ def run_slam(
     prep = prepare_run(dataset_path, layout, cfg, progress, overwrite=overwrite, on_ready=on_ready)
     detections, odometry, groundtruth = prep.detections, prep.odometry, prep.groundtruth
     params = slam_params(cfg.slam, prep.focal_length)
+    usable = int(odometry.valid.sum())
+    if usable < MIN_KEYFRAMES:
+        raise InputError(prep.detections_path, f"only {usable} keyframes with odometry: slam needs at least {MIN_KEYFRAMES}")
     t2 = time.perf_counter()
     result = _back_end(detections, odometry, params, progress, on_keyframe)
     t3 = time.perf_counter()
