@@ -101,7 +101,7 @@ def test_unknown_option(capsys, command):
 
 
 @pytest.mark.parametrize("command, named", [("info", "path"), ("sim", "out"), ("extract", "DATASET"),
-                                            ("segment", "run"), ("slam", "DATASET"), ("train-encoder", "data")])
+                                            ("segment", "RUN"), ("slam", "DATASET"), ("train-encoder", "data")])
 def test_missing_argument(capsys, command, named):
     r = run_cli(capsys, command)
     assert r.code == 2

@@ -38,7 +38,7 @@ def settled_run(ctx: typer.Context, dataset_path: Path | None, run: Path | None,
 
     if run is None:
         if dataset_path is None:
-            raise UsageError("give the DATASET, or --run RUN for a run folder that records it")
+            raise UsageError("Missing argument DATASET: give the DATASET, or --run RUN for a run folder that records it")
         run = default_run(dataset_path)
     layout = RunLayout(run)
     if layout.root.exists() and not layout.root.is_dir():

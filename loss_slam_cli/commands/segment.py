@@ -127,7 +127,7 @@ def register(app: typer.Typer) -> None:
                 raise UsageError("segment takes the run folder once: RUN or --run RUN, then the DATASET")
             dataset_path = run_arg  # `segment DATASET --run RUN`
         if run is None:
-            raise UsageError("give the run folder: segment RUN (or --run RUN)")
+            raise UsageError("Missing argument RUN: give the run folder: segment RUN (or --run RUN)")
         flags = {"segment": dict(
             preset=preset, k_max=k_max, elbow_ratio=elbow_ratio, elbow_pick=elbow_pick,
             train_every=train_every, niter=niter, nredo=nredo, seed=seed, threads=threads,
