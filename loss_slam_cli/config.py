@@ -108,6 +108,15 @@ class SlamConfig:
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
     grid_refresh_every: int = 20  # keyframes between full refreshes of the landmark spatial index
+    # landmark lifecycle: tentative until confirm_observations detections (the first included) within
+    # confirm_window s of the first; unconfirmed ones leave the map (docs/slam.md); 1 = confirmed at once
+    confirm_observations: int = 2
+    confirm_window: float = 2.0  # s
+    # duplicate merging: pairs within search_radius never seen in one keyframe, the latent gate (alpha)
+    # and a chi-square position gate on their joint marginal
+    merge: bool = True
+    merge_beta: float = 0.99  # chi-square (3 dof) probability of the position gate
+    merge_every: int = 5  # keyframes between duplicate checks
     map_png: bool = True
 
 

@@ -30,6 +30,7 @@ from loss_slam_cli.pipeline.report import build_report
 from loss_slam_cli.progress import StageProgress
 from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.backend import KeyframeEstimate, SlamParams, SlamResult
+from loss_slam_cli.slam.merging import MergeParams
 from loss_slam_cli.slam.noise_model import MeasurementNoise
 from loss_slam_cli.slam.odometry_source import KeyframeOdometry, keyframe_odometry, parse_odometry_spec
 from loss_slam_cli.trajectory import Trajectory
@@ -55,6 +56,9 @@ def slam_params(cfg: SlamConfig, focal_length: float) -> SlamParams:
         relinearize_threshold=cfg.relinearize_threshold,
         relinearize_skip=cfg.relinearize_skip,
         grid_refresh_every=cfg.grid_refresh_every,
+        confirm_observations=cfg.confirm_observations,
+        confirm_window=cfg.confirm_window,
+        merge=MergeParams(cfg.merge, cfg.merge_beta, cfg.search_radius, cfg.merge_every),
     )
 
 

@@ -15,9 +15,15 @@ Per keyframe:
 3. no hypothesis -> a new landmark L(j) at the detection's world point and a plain bearing-range factor;
    one hypothesis, or the ML back end -> a plain factor to the best one; several hypotheses with MM or EM
    -> one max-mixture or EM factor over them (factors.py);
-4. one iSAM2 update with this keyframe's new factors and values only, then the new pose estimate.
+4. one iSAM2 update with this keyframe's new factors and values only, then the new pose estimate;
+5. lifecycle (landmark_map.py): before the gates, tentative landmarks that were not re-observed within
+   their window are discarded; every `merge.every` keyframes, after the update, duplicate pairs
+   (merging.py) are merged into one landmark. Both change factors already in iSAM2: each observation's
+   factor is removed (`removeFactorIndices`) and re-added on the surviving landmarks (a mixture loses the
+   discarded component, or has the merged one's weight added to the survivor's), all in the next update.
 The detection's latent is folded into its best landmark's running mean. `finish()` re-assigns mixture
-observations to their best component at the final estimate (for the map's bookkeeping and DA quality).
+observations to their best component at the final estimate (for the map's bookkeeping and DA quality);
+its landmarks are the confirmed ones (the map); the others are counted in `SlamResult.lifecycle`.
 
 The back end knows nothing of files, datasets or progress: `pipeline/` runs it over a recording.
 """
@@ -37,12 +43,13 @@ from loss_slam_cli.errors import UsageError
 from loss_slam_cli.slam.association import GateCounts, GateParams, exclusive_assignment, gate_frame
 from loss_slam_cli.slam.factors import MixtureComponents, bearing_range_factor, em_factor, max_mixture_factor
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key, pose_key
-from loss_slam_cli.slam.landmark_map import LandmarkMap
+from loss_slam_cli.slam.landmark_map import CONFIRMED, DISCARDED, MERGED, TENTATIVE, LandmarkMap
+from loss_slam_cli.slam.merging import MergeCounts, MergeParams, merge_candidates, survivor
 from loss_slam_cli.slam.noise_model import MeasurementNoise, odometry_model, prior_model
 from loss_slam_cli.trajectory import Trajectory
 
 BACKENDS = ("ml", "mm", "em")
-STAGES = ("odometry", "association", "isam2_update", "map_refresh")
+STAGES = ("odometry", "lifecycle", "association", "isam2_update", "map_refresh", "merge")
 
 
 @dataclass(frozen=True)
@@ -54,6 +61,9 @@ class SlamParams:
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
     grid_refresh_every: int = 20
+    confirm_observations: int = 1  # detections (the first included) that make a landmark confirmed; 1 = at once
+    confirm_window: float = 0.0  # s after the first detection
+    merge: MergeParams = MergeParams(enabled=False)  # radius: set to the search radius by the caller
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -64,6 +74,12 @@ class SlamParams:
             raise UsageError(f"--alpha ([slam] alpha) must be in [-1, 1), got {self.gates.alpha}")
         if not self.gates.search_radius > 0:
             raise UsageError(f"--search-radius ([slam] search_radius) must be positive, got {self.gates.search_radius}")
+        if self.confirm_observations < 1 or not self.confirm_window >= 0:
+            raise UsageError("[slam] confirm_observations must be >= 1 and confirm_window >= 0 s, "
+                             f"got {self.confirm_observations} and {self.confirm_window}")
+        if not 0.0 < self.merge.beta < 1.0 or self.merge.every < 1 or not self.merge.radius > 0:
+            raise UsageError("[slam] merge_beta must be in (0, 1), merge_every >= 1 and merge_radius > 0, "
+                             f"got {self.merge.beta}, {self.merge.every}, {self.merge.radius}")
 
 
 @dataclass(frozen=True)
@@ -116,14 +132,21 @@ class SlamResult:
     trajectory: Trajectory  # keyframes, estimated
     odometry: Trajectory  # keyframes, the odometry used
     keyframe_frame_indices: list[int]  # the detections file's frame_index of each keyframe
-    landmarks: list[LandmarkEstimate]
-    observations: list[Observation]
+    landmarks: list[LandmarkEstimate]  # the map: confirmed landmarks only
+    observations: list[Observation]  # every detection; `landmark` may name a discarded or tentative one
     gate_counts: GateCounts
     stage_seconds: dict[str, float]
     keyframe_seconds: np.ndarray  # wall time of each keyframe
     keyframe_cpu_seconds: np.ndarray  # CPU time of this process for each keyframe (robust on a busy machine)
     n_factors: int
+    lifecycle: dict[str, int] = field(default_factory=dict)  # created, confirmed, tentative_at_end, discarded, merged
+    merges: list[dict[str, float | int]] = field(default_factory=list)  # keyframe, kept, merged, d2, cosine
+    merge_counts: dict[str, int] = field(default_factory=dict)  # pairs tested and rejected by each test
     skipped_keyframes: list[int] = field(default_factory=list)  # set by the caller: frames it did not add
+
+    @property
+    def map_ids(self) -> set[int]:
+        return {lm.id for lm in self.landmarks}
 
     def association_counts(self) -> dict[str, int]:
         kinds = [o.kind for o in self.observations]
@@ -142,10 +165,15 @@ class Backend:
     def __init__(self, params: SlamParams, latent_dim: int, odometry_noise: OdometryNoise):
         self.params = params
         self.odometry_noise = odometry_noise
-        self._map = LandmarkMap(latent_dim, params.gates.search_radius)
+        self._map = LandmarkMap(latent_dim, params.gates.search_radius, params.confirm_observations, params.confirm_window)
         self._graph = IncrementalGraph(params.relinearize_threshold, params.relinearize_skip, self._describe)
         self._counts = GateCounts()
         self._observations: list[Observation] = []
+        self._measurements: list[tuple[np.ndarray, float]] = []  # bearing, range of each observation
+        self._obs_of: dict[int, list[int]] = {}  # landmark -> observations whose factor involves it
+        self._touched: set[int] = set()  # landmarks observed since the last merge check
+        self._merges: list[dict[str, float | int]] = []
+        self._merge_counts = MergeCounts()
         self._stamps: list[float] = []
         self._frame_indices: list[int] = []
         self._odometry: list[np.ndarray] = []
@@ -161,7 +189,8 @@ class Backend:
 
     @property
     def landmark_count(self) -> int:
-        return len(self._map)
+        """Landmarks on the map now (tentative and confirmed)."""
+        return len(self._map.grid)
 
     def _describe(self, kind: str, index: int) -> str:
         if kind == "x" and index < len(self._stamps):
@@ -195,8 +224,12 @@ class Backend:
         self._stamps.append(float(stamp))
         self._frame_indices.append(i if frame_index is None else int(frame_index))
         self._odometry.append(T)
+        t_life = time.perf_counter()
+        self._stage["odometry"] += t_life - t_start
+        for j in self._map.expired(float(stamp)):
+            self._discard(j, i)
         t_odo = time.perf_counter()
-        self._stage["odometry"] += t_odo - t_start
+        self._stage["lifecycle"] += t_odo - t_life
 
         decisions = self._associate(i, pose, delta, sigmas, list(detections))
         t_assoc = time.perf_counter()
@@ -207,13 +240,17 @@ class Backend:
         self._stage["isam2_update"] += t_upd - t_assoc
         every = self.params.grid_refresh_every
         if every > 0 and (i + 1) % every == 0:
-            for j in range(len(self._map)):
+            for j in self._map.live_ids():
                 self._map.grid.set(j, self._graph.point(j))
+        t_ref = time.perf_counter()
+        self._stage["map_refresh"] += t_ref - t_upd
+        if self.params.merge.enabled and (i + 1) % self.params.merge.every == 0:
+            self._merge_duplicates(i)
         t_end = time.perf_counter()
-        self._stage["map_refresh"] += t_end - t_upd
+        self._stage["merge"] += t_end - t_ref
         self._wall.append(t_end - t_start)
         self._cpu.append(time.process_time() - c_start)
-        return KeyframeEstimate(i, self._pose.matrix(), decisions, len(self._map))
+        return KeyframeEstimate(i, self._pose.matrix(), decisions, self.landmark_count)
 
     def _step_sigmas(self, dt: float) -> np.ndarray:
         noise = self.odometry_noise
@@ -226,34 +263,101 @@ class Backend:
         if not dets:
             return []
         params, graph, lmap = self.params, self._graph, self._map
-        if i > 0 and len(lmap):
+        if i > 0 and len(lmap.grid):
             hyps = gate_frame(graph, i - 1, delta, np.diag(sigmas**2), pose, dets, lmap, params.gates, params.noise, self._counts)
         else:
             hyps = [[] for _ in dets]
         primary, remaining = exclusive_assignment(hyps, self._counts)
-        xk, frame_index = pose_key(i), self._frame_indices[i]
         decisions = []
         for d, det in enumerate(dets):
-            best = primary[d]
+            best, hyp = primary[d], remaining[d]
             if best is None:
                 position = np.asarray(pose.transformFrom(np.asarray(det.point, dtype=float)))
-                j = lmap.create(det.latent, position, i)
-                graph.add_value(landmark_key(j), position)
-                graph.add_factor(bearing_range_factor(xk, landmark_key(j), det.bearing, det.range, params.noise))
-                decisions.append(Observation(i, frame_index, d, det.gt_object_id, j, "new"))
-                continue
-            lmap.observe(best, det.latent)
-            hyp = remaining[d]
-            if self._mixture is None or len(hyp) == 1:
-                graph.add_factor(bearing_range_factor(xk, landmark_key(best), det.bearing, det.range, params.noise))
-                decisions.append(Observation(i, frame_index, d, det.gt_object_id, best, "single"))
+                best = lmap.create(det.latent, position, i, self._stamps[i])
+                graph.add_value(landmark_key(best), position)
+                obs = self._observe(i, d, det, best, "new", {best: 1.0})
             else:
-                ids = [h.landmark for h in hyp]
-                comps = MixtureComponents(xk, [landmark_key(j) for j in ids], det.bearing, det.range, params.noise, [h.weight for h in hyp])
-                graph.add_factor(self._mixture(comps))
-                decisions.append(Observation(i, frame_index, d, det.gt_object_id, best, "mixture", ids, comps))
-        self._observations.extend(decisions)
+                lmap.observe(best, det.latent, i, self._stamps[i])
+                if self._mixture is None or len(hyp) == 1:
+                    obs = self._observe(i, d, det, best, "single", {best: 1.0})
+                else:
+                    obs = self._observe(i, d, det, best, "mixture", {h.landmark: h.weight for h in hyp})
+            self._touched.add(best)
+            decisions.append(obs)
         return decisions
+
+    def _observe(self, i: int, d: int, det: Detection, best: int, kind: str, weights: dict[int, float]) -> Observation:
+        """Record one detection's decision and add its factor (plain for one landmark, else a mixture)."""
+        o = len(self._observations)
+        obs = Observation(i, self._frame_indices[i], d, det.gt_object_id, best, kind)
+        self._observations.append(obs)
+        self._measurements.append((np.asarray(det.bearing, dtype=float), float(det.range)))
+        self._add_factor(o, weights)
+        return obs
+
+    def _add_factor(self, o: int, weights: dict[int, float]) -> None:
+        """The factor of observation `o` over the landmarks in `weights` (prior weights, any scale)."""
+        obs, (bearing, rng) = self._observations[o], self._measurements[o]
+        xk, noise = pose_key(obs.keyframe), self.params.noise
+        if len(weights) == 1:
+            (j,) = weights
+            self._graph.add_factor(bearing_range_factor(xk, landmark_key(j), bearing, rng, noise), owner=o)
+            obs.hypotheses, obs.components = ([j] if obs.kind == "mixture" else []), None
+        else:
+            ids = list(weights)
+            comps = MixtureComponents(xk, [landmark_key(j) for j in ids], bearing, rng, noise, [weights[j] for j in ids])
+            self._graph.add_factor(self._mixture(comps), owner=o)  # type: ignore[misc]
+            obs.hypotheses, obs.components = ids, comps
+        for j in weights:
+            self._obs_of.setdefault(j, []).append(o)
+
+    def _rewire(self, o: int, mapping: dict[int, int | None]) -> None:
+        """Re-add observation `o`'s factor with landmarks renamed by `mapping` (None: the component goes).
+        A renamed component's weight adds to the survivor's; an observation left with no landmark loses its factor."""
+        obs = self._observations[o]
+        if obs.components is not None:
+            old = dict(zip(obs.hypotheses, np.exp(-obs.components.neg_log_weights)))
+        else:
+            old = {obs.landmark: 1.0}
+        for j in old:
+            refs = self._obs_of.get(j, [])
+            if o in refs:
+                refs.remove(o)
+        weights: dict[int, float] = {}
+        for j, w in old.items():
+            target = mapping.get(j, j)
+            if target is not None:
+                weights[target] = weights.get(target, 0.0) + float(w)
+        self._graph.remove_factor(o)
+        if not weights:
+            return
+        if obs.landmark in mapping:
+            renamed = mapping[obs.landmark]
+            obs.landmark = renamed if renamed is not None else max(weights, key=lambda j: (weights[j], -j))
+        self._add_factor(o, weights)
+
+    def _discard(self, j: int, i: int) -> None:
+        for o in list(self._obs_of.pop(j, [])):
+            self._rewire(o, {j: None})
+        self._map.discard(j, i)
+        self._touched.discard(j)
+
+    def _merge_duplicates(self, i: int) -> None:
+        gates, lmap = self.params.gates, self._map
+        touched = [j for j in self._touched if lmap.records[j].live]
+        self._touched.clear()
+        done: set[int] = set()
+        found = merge_candidates(self._graph, lmap, touched, gates.alpha, gates.geometric_only, self.params.merge, self._merge_counts)
+        for c in found:
+            if c.a in done or c.b in done:
+                continue
+            self._merge_counts.merged += 1
+            keep, gone = survivor(lmap, c.a, c.b)
+            for o in list(self._obs_of.pop(gone, [])):
+                self._rewire(o, {gone: keep})
+            lmap.merge(keep, gone, i)
+            done.update((c.a, c.b))
+            self._merges.append({"keyframe": i, "kept": keep, "merged": gone, "d2": round(c.d2, 6), "cosine": round(c.cosine, 6)})
 
     def finish(self) -> SlamResult:
         """The final estimate of every keyframe and landmark (the back end may be fed further afterwards)."""
@@ -261,28 +365,41 @@ class Backend:
             raise UsageError("no keyframe was added: nothing to optimise")
         t0 = time.perf_counter()
         graph, lmap, observations = self._graph, self._map, self._observations
+        if graph.pending:
+            graph.update()  # the last keyframe's merges
         estimate = graph.estimate()
         poses = np.stack([estimate.atPose3(pose_key(i)).matrix() for i in range(len(self._stamps))])
         for obs in observations:
             if obs.components is not None:
                 obs.landmark = obs.hypotheses[int(np.argmin(obs.components.costs_at(estimate)))]
-        frames_of: list[list[int]] = [[] for _ in range(len(lmap))]
+        frames_of: dict[int, list[int]] = {}
+        n_obs: dict[int, int] = {}
         for obs in observations:
-            if not frames_of[obs.landmark] or frames_of[obs.landmark][-1] != obs.keyframe:
-                frames_of[obs.landmark].append(obs.keyframe)
-        n_obs = np.bincount([o.landmark for o in observations], minlength=len(lmap))
+            seen = frames_of.setdefault(obs.landmark, [])
+            if not seen or seen[-1] != obs.keyframe:
+                seen.append(obs.keyframe)
+            n_obs[obs.landmark] = n_obs.get(obs.landmark, 0) + 1
         landmarks = [
             LandmarkEstimate(
                 id=rec.id,
                 position=np.asarray(estimate.atPoint3(landmark_key(rec.id)), dtype=float),
                 covariance=graph.marginal_covariance(landmark_key(rec.id)),
                 latent=lmap.latent(rec.id),
-                observations=int(n_obs[rec.id]),
-                frames=frames_of[rec.id],
+                observations=n_obs.get(rec.id, 0),
+                frames=frames_of.get(rec.id, []),
                 created_at=rec.first_seen,
             )
             for rec in lmap.records
+            if rec.status == CONFIRMED
         ]
+        statuses = [rec.status for rec in lmap.records]
+        lifecycle = {
+            "created": len(statuses),
+            "confirmed": statuses.count(CONFIRMED),
+            "tentative_at_end": statuses.count(TENTATIVE),
+            "discarded_unconfirmed": statuses.count(DISCARDED),
+            "merged": statuses.count(MERGED),
+        }
         stage = dict(self._stage, final_estimate=time.perf_counter() - t0)
         stamps = np.array(self._stamps)
         return SlamResult(
@@ -297,4 +414,7 @@ class Backend:
             keyframe_seconds=np.asarray(self._wall),
             keyframe_cpu_seconds=np.asarray(self._cpu),
             n_factors=graph.n_factors,
+            lifecycle=lifecycle,
+            merges=list(self._merges),
+            merge_counts=self._merge_counts.as_dict(),
         )

@@ -2,7 +2,10 @@
 
 Every `update` hands iSAM2 only the factors and values that are new since the last one (iSAM2 keeps
 the rest), as gtsam's examples recommend and `Pose3ISAM2Example.py` forgets to do. Estimates and marginals
-are read per key, never by building a batch `Marginals` object. A failing solve becomes an
+are read per key, never by building a batch `Marginals` object. A factor added with an `owner` (the back end
+uses the observation's number) can later be removed by that owner: the removal goes to iSAM2 with the next
+update (`removeFactorIndices`), so a merge or a discard swaps factors without a second solve; a variable
+left without factors is dropped by iSAM2 itself. A failing solve becomes an
 `OptimizationError` naming the variable, instead of gtsam's multi-line RuntimeError.
 """
 
@@ -38,25 +41,47 @@ class IncrementalGraph:
         params.enablePartialRelinearizationCheck = True
         self.isam = gtsam.ISAM2(params)
         self.describe = describe or (lambda kind, index: f"{'pose' if kind == 'x' else 'landmark'} {index}")
-        self._factors = gtsam.NonlinearFactorGraph()
+        self._factors: list[tuple[gtsam.NonlinearFactor, int | None]] = []
         self._values = gtsam.Values()
-        self.n_factors = 0
+        self._removals: list[int] = []
+        self._slot: dict[int, int] = {}  # owner -> factor index in iSAM2
+        self.n_factors = 0  # factors in iSAM2 (removed ones not counted)
+        self.n_removed = 0
 
-    def add_factor(self, factor: gtsam.NonlinearFactor) -> None:
-        self._factors.add(factor)
+    @property
+    def pending(self) -> bool:
+        return bool(self._factors or self._removals)
+
+    def add_factor(self, factor: gtsam.NonlinearFactor, owner: int | None = None) -> None:
+        self._factors.append((factor, owner))
+
+    def remove_factor(self, owner: int) -> None:
+        """Remove the factor added with this owner (at the next update, or now if it is still pending)."""
+        for k, (_, o) in enumerate(self._factors):
+            if o == owner:
+                del self._factors[k]
+                return
+        self._removals.append(self._slot.pop(owner))
 
     def add_value(self, key: int, value: gtsam.Pose3 | np.ndarray) -> None:
         self._values.insert(key, value)
 
     def update(self) -> None:
         """Hand the pending factors and values to iSAM2 (one incremental Gauss-Newton step)."""
-        factors, values = self._factors, self._values
-        self._factors, self._values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        pending, values, removals = self._factors, self._values, self._removals
+        self._factors, self._values, self._removals = [], gtsam.Values(), []
+        factors = gtsam.NonlinearFactorGraph()
+        for factor, _ in pending:
+            factors.add(factor)
         try:
-            self.last_result = self.isam.update(factors, values)
+            self.last_result = self.isam.update(factors, values, removals)
         except RuntimeError as exc:
             raise self._translate(exc) from None
-        self.n_factors += factors.size()
+        for (_, owner), index in zip(pending, self.last_result.getNewFactorsIndices()):
+            if owner is not None:
+                self._slot[owner] = int(index)
+        self.n_factors += factors.size() - len(removals)
+        self.n_removed += len(removals)
 
     def _translate(self, exc: RuntimeError) -> Exception:
         text = " ".join(str(exc).split())

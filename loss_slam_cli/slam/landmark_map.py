@@ -1,54 +1,115 @@
-"""The object map the association gates read: landmark latents, when each was created, a spatial index.
+"""The object map the association gates read: landmark latents, lifecycle states, a spatial index.
 
 A landmark's latent is the normalised running mean of the latents of the detections assigned to it
 (the sum is kept, the unit vector is what the cosine gate compares). Positions live in iSAM2; the grid
 holds a copy that is refreshed for every candidate the gates look at, and for all landmarks every
 `grid_refresh_every` keyframes, so a query sees positions at most that many keyframes old.
+
+Lifecycle: a landmark is born `tentative`; it becomes `confirmed` once `confirm_observations` detections
+(its first included) were assigned to it within `confirm_window` seconds of its first one. A tentative
+landmark whose window has passed is `discarded`; a landmark folded into another one is `merged`. Discarded
+and merged landmarks leave the grid (no detection can reach them) and keep their record for the report.
+Ids are never reused.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from loss_slam_cli.slam.spatial_index import SpatialGrid
+
+TENTATIVE, CONFIRMED, DISCARDED, MERGED = "tentative", "confirmed", "discarded", "merged"
 
 
 @dataclass
 class LandmarkRecord:
     id: int
     first_seen: int  # keyframe (pose) index
+    first_stamp: float = 0.0  # s
     assigned: int = 0  # detections folded into the latent so far
+    status: str = TENTATIVE
+    merged_into: int | None = None
+    retired_at: int | None = None  # keyframe at which it was discarded or merged
+    keyframes: set[int] = field(default_factory=set)  # keyframes whose detections were assigned to it
+
+    @property
+    def live(self) -> bool:
+        return self.status in (TENTATIVE, CONFIRMED)
 
 
 class LandmarkMap:
-    def __init__(self, latent_dim: int, grid_cell: float):
+    def __init__(self, latent_dim: int, grid_cell: float, confirm_observations: int = 1, confirm_window: float = 0.0):
         self.latent_dim = int(latent_dim)
         self.grid = SpatialGrid(grid_cell)
         self.records: list[LandmarkRecord] = []
+        self.confirm_observations = int(confirm_observations)
+        self.confirm_window = float(confirm_window)
+        self.tentative: set[int] = set()
         self._sums = np.zeros((64, self.latent_dim))
         self._units = np.zeros((64, self.latent_dim))
 
     def __len__(self) -> int:
+        """Landmarks ever created (ids run 0..len-1); `live_ids()` are those still on the map."""
         return len(self.records)
 
-    def create(self, latent: np.ndarray, position: np.ndarray, keyframe: int) -> int:
+    def live_ids(self) -> list[int]:
+        return [r.id for r in self.records if r.live]
+
+    def create(self, latent: np.ndarray, position: np.ndarray, keyframe: int, stamp: float) -> int:
         j = len(self.records)
         if j == len(self._sums):
             self._sums = np.vstack([self._sums, np.zeros_like(self._sums)])
             self._units = np.vstack([self._units, np.zeros_like(self._units)])
-        self.records.append(LandmarkRecord(j, keyframe))
+        self.records.append(LandmarkRecord(j, keyframe, float(stamp)))
+        self.tentative.add(j)
         self.grid.set(j, position)
-        self.observe(j, latent)
+        self.observe(j, latent, keyframe, stamp)
         return j
 
-    def observe(self, j: int, latent: np.ndarray) -> None:
-        """Fold one assigned detection's latent into the landmark's running mean."""
+    def observe(self, j: int, latent: np.ndarray, keyframe: int, stamp: float) -> None:
+        """Fold one assigned detection's latent into the landmark's running mean; confirm it when it qualifies."""
         self._sums[j] += np.asarray(latent, dtype=float)
+        self._normalise(j)
+        rec = self.records[j]
+        rec.assigned += 1
+        rec.keyframes.add(keyframe)
+        if rec.status == TENTATIVE and rec.assigned >= self.confirm_observations and stamp - rec.first_stamp <= self.confirm_window + 1e-9:
+            rec.status = CONFIRMED
+            self.tentative.discard(j)
+
+    def _normalise(self, j: int) -> None:
         n = np.linalg.norm(self._sums[j])
         self._units[j] = self._sums[j] / n if n > 0 else 0.0
-        self.records[j].assigned += 1
+
+    def expired(self, stamp: float) -> list[int]:
+        """Tentative landmarks whose confirmation window has passed at `stamp` (sorted)."""
+        return sorted(j for j in self.tentative if stamp - self.records[j].first_stamp > self.confirm_window + 1e-9)
+
+    def discard(self, j: int, keyframe: int) -> None:
+        self._retire(j, DISCARDED, keyframe)
+
+    def merge(self, keep: int, gone: int, keyframe: int) -> None:
+        """Fold landmark `gone` into `keep`: latent sums and counts add; `keep` is confirmed if either was or
+        the two together have enough detections (both are live, so both are inside their windows)."""
+        a, b = self.records[keep], self.records[gone]
+        self._sums[keep] += self._sums[gone]
+        self._normalise(keep)
+        a.assigned += b.assigned
+        a.keyframes |= b.keyframes
+        if a.status == TENTATIVE and (b.status == CONFIRMED or a.assigned >= self.confirm_observations):
+            a.status = CONFIRMED
+            self.tentative.discard(keep)
+        a.first_seen, a.first_stamp = min(a.first_seen, b.first_seen), min(a.first_stamp, b.first_stamp)
+        self._retire(gone, MERGED, keyframe)
+        b.merged_into = keep
+
+    def _retire(self, j: int, status: str, keyframe: int) -> None:
+        rec = self.records[j]
+        rec.status, rec.retired_at = status, keyframe
+        self.tentative.discard(j)
+        self.grid.remove(j)
 
     def latent(self, j: int) -> np.ndarray:
         return self._units[j].copy()

@@ -41,6 +41,13 @@ class SpatialGrid:
             self._where[item] = cell
         self._pos[item] = np.asarray(position, dtype=float).copy()
 
+    def remove(self, item: int) -> None:
+        cell = self._where.pop(item)
+        self._cells[cell].discard(item)
+        if not self._cells[cell]:
+            del self._cells[cell]
+        del self._pos[item]
+
     def position(self, item: int) -> np.ndarray:
         return self._pos[item]
 

@@ -1,0 +1,109 @@
+"""Duplicate landmarks: pairs that are one object by both position and appearance.
+
+Two confirmed landmarks a, b are one object when (a tentative one has too little evidence to be tested:
+it is confirmed or discarded first)
+0. no keyframe had detections on both: the association model has one detection per object per frame
+   (exclusive assignment), so two landmarks seen side by side are two objects;
+1. they are within `radius` (the association's search radius) of each other (spatial index; a pre-filter),
+2. their latents pass the latent gate: cosine(latent_a, latent_b) > alpha (skipped with geometric_only),
+3. their positions agree within a chi-square gate on the joint marginal: with d = p_a - p_b and
+   S = Sigma_aa + Sigma_bb - Sigma_ab - Sigma_ba (the covariance of d from one iSAM2 joint query),
+   D^2 = d^T S^-1 d < chi2.ppf(beta, 3).
+Landmarks seen from the same poses are strongly correlated, so S is small and the gate is strict for
+them; two copies of one object made far apart in time (drift between them) have a large S.
+Only pairs with at least one landmark observed since the last check are tested, so the cost of a check
+follows what the last keyframes saw, not the size of the map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Iterable
+
+import numpy as np
+from scipy.stats import chi2
+
+from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key
+from loss_slam_cli.slam.landmark_map import CONFIRMED, LandmarkMap
+
+
+@dataclass(frozen=True)
+class MergeParams:
+    enabled: bool = True
+    beta: float = 0.99  # chi-square (3 dof) probability of the position gate
+    radius: float = 1.5  # m, pre-filter (the search radius)
+    every: int = 5  # keyframes between checks
+
+    @cached_property
+    def d2_max(self) -> float:
+        return float(chi2.ppf(self.beta, 3))
+
+
+@dataclass
+class MergeCounts:
+    """Landmark pairs each test saw and rejected."""
+
+    pairs: int = 0
+    rejected_co_observed: int = 0
+    rejected_latent: int = 0
+    rejected_position: int = 0
+    merged: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class MergeCandidate:
+    d2: float
+    a: int  # a < b
+    b: int
+    cosine: float
+
+
+def merge_candidates(
+    graph: IncrementalGraph, lmap: LandmarkMap, touched: Iterable[int], alpha: float, geometric_only: bool,
+    params: MergeParams, counts: MergeCounts,
+) -> list[MergeCandidate]:
+    """Pairs passing all three tests, smallest D^2 first (ties by ids: deterministic)."""
+    pairs = set()
+    confirmed = [a for a in sorted(touched) if lmap.records[a].status == CONFIRMED]
+    for a in confirmed:
+        p = graph.point(a)
+        lmap.grid.set(a, p)
+        near = lmap.grid.query(p, params.radius)
+        pairs.update((min(a, b), max(a, b)) for b in near if b != a and lmap.records[b].status == CONFIRMED)
+    counts.pairs += len(pairs)
+    kept = []
+    for a, b in sorted(pairs):
+        if lmap.records[a].keyframes & lmap.records[b].keyframes:
+            counts.rejected_co_observed += 1
+            continue
+        cos = float(lmap.latent(a) @ lmap.latent(b))
+        if geometric_only or cos > alpha:
+            kept.append((a, b, cos))
+        else:
+            counts.rejected_latent += 1
+    if not kept:
+        return []
+    ids = sorted({j for a, b, _ in kept for j in (a, b)})
+    marginal = graph.joint_marginal([landmark_key(j) for j in ids])
+    out = []
+    for a, b, cos in kept:
+        ka, kb = landmark_key(a), landmark_key(b)
+        S = marginal.at(ka, ka) + marginal.at(kb, kb) - marginal.at(ka, kb) - marginal.at(kb, ka)
+        d = graph.point(a) - graph.point(b)
+        d2 = float(d @ np.linalg.solve(S, d))
+        if d2 < params.d2_max:
+            out.append(MergeCandidate(d2, a, b, cos))
+        else:
+            counts.rejected_position += 1
+    return sorted(out, key=lambda c: (c.d2, c.a, c.b))
+
+
+def survivor(lmap: LandmarkMap, a: int, b: int) -> tuple[int, int]:
+    """(keep, gone): the one with more detections, else the older one."""
+    rank_a = (lmap.records[a].assigned, -a)
+    rank_b = (lmap.records[b].assigned, -b)
+    return (a, b) if rank_a >= rank_b else (b, a)
