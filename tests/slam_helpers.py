@@ -67,3 +67,33 @@ def run(frames, odometry, backend="em", **overrides) -> SlamResult:
 def landmark_of(result: SlamResult, gt_object_id: int) -> set[int]:
     """Landmarks that received detections of this object."""
     return {o.landmark for o in result.observations if o.gt_object_id == gt_object_id}
+
+
+def view_latents(cosine: float, seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Three unit latents of one object: front view u, side view w with cos(u, w) = `cosine`, and their middle."""
+    rng = np.random.default_rng(seed)
+    P = rng.standard_normal(LATENT_DIM)
+    P /= np.linalg.norm(P)
+    Q = rng.standard_normal(LATENT_DIM)
+    Q -= (Q @ P) * P
+    Q /= np.linalg.norm(Q)
+    w = cosine * P + np.sqrt(1 - cosine * cosine) * Q
+    return P, w, (P + w) / np.linalg.norm(P + w)
+
+
+def restyle(frames: list[FrameDetections], latent_of, noise: float = 0.05, seed: int = 0) -> list[FrameDetections]:
+    """The same detections with latent `latent_of(keyframe, detection)` plus a little seeded noise."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k, f in enumerate(frames):
+        objs = []
+        for d in f.objects:
+            v = latent_of(k, d) + noise * rng.standard_normal(LATENT_DIM) / np.sqrt(LATENT_DIM)
+            objs.append(dataclasses.replace(d, latent=v / np.linalg.norm(v)))
+        out.append(FrameDetections(f.frame_index, f.timestamp, objs, f.image_size))
+    return out
+
+
+def with_extra(frames: list[FrameDetections], extra: dict[int, list]) -> list[FrameDetections]:
+    """Frames with more detections appended at the given keyframes."""
+    return [FrameDetections(f.frame_index, f.timestamp, [*f.objects, *extra.get(k, [])], f.image_size) for k, f in enumerate(frames)]
