@@ -91,7 +91,9 @@ class SlamConfig:
     geometric_only: bool = False
     detections: str = ""  # "" = RUN/detections.jsonl (made by extract + segment if missing) | oracle | PATH
     # data association (not published by the authors; chosen in docs/slam.md)
-    alpha: float = 0.8  # cosine-similarity gate on latents
+    # cosine-similarity gate on latents; "auto" = from the encoder's measured latent statistics in the
+    # detections header (its false-match rate, docs/slam.md), 0.8 for the oracle's latents and unknown encoders
+    alpha: float | str = "auto"
     beta: float = 0.99  # chi-square (3 dof) probability of the Mahalanobis gate
     search_radius: float = 1.5  # m, candidate landmarks around the detection's predicted world point
     # landmark measurement noise: bearing pixel_sigma / f (rad), range range_sigma + range_sigma_quadratic * r^2
@@ -218,6 +220,11 @@ def _apply(section: T, values: dict[str, Any], where: str) -> T:
         if key not in known:
             raise ConfigError(f"{where}: unknown option '{key}' (known: {', '.join(sorted(known))})")
         current = getattr(section, key)
+        if known[key].type == "float | str":  # a number, or the one word the field documents ("auto")
+            if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+                raise ConfigError(f"{where}: '{key}' must be a number or \"auto\"")
+            updates[key] = float(value) if not isinstance(value, str) else value
+            continue
         if isinstance(current, bool) and not isinstance(value, bool):
             raise ConfigError(f"{where}: '{key}' must be true or false")
         if isinstance(current, (int, float)) and not isinstance(current, bool):

@@ -83,6 +83,14 @@ def test_slam_with_oracle_detections_writes_every_output(dataset, tmp_path):
     assert report["keyframes_per_second"] > 0 and report["peak_rss_mb"] > 0
     assert {"loop.association", "loop.isam2_update", "load_detections_and_odometry"} <= set(report["stage_seconds"])
     assert report["da_quality"]["precision"] == 1.0
+    completeness, lifecycle = report["map_completeness"], report["lifecycle"]
+    # 40 keyframes over 3 laps: some objects are glimpsed in single keyframes 2.8 s apart and never confirm
+    assert 0 < completeness["objects_mapped"] <= completeness["objects_detected"] == 10
+    assert completeness["spurious_landmarks"] == 0 and completeness["duplicate_landmarks_per_object"] == 0
+    assert completeness["discarded_landmarks"] == {"of_objects": lifecycle["discarded_unconfirmed"], "of_nothing": 0}
+    assert lifecycle["confirmed"] == report["landmarks"] == len(lm["landmarks"]) == completeness["map_landmarks"]
+    assert lifecycle["created"] == sum(lifecycle[k] for k in ("confirmed", "tentative_at_end", "discarded_unconfirmed", "merged"))
+    assert set(report["merges"]) == {"counts", "merged"}
     assert report["ape_vs_groundtruth"]["estimate"]["unaligned_rmse_m"] < report["ape_vs_groundtruth"]["odometry"]["unaligned_rmse_m"]
     assert (run / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -28,7 +28,7 @@ def register(app: typer.Typer) -> None:
         odometry: Optional[str] = typer.Option(None, "--odometry", help="dataset | noisy-gt:M[:SEED] (the paper's protocol) | a TUM file. \\[default: dataset]"),
         detections: Optional[str] = typer.Option(None, "--detections", help="oracle (DATASET/detections_oracle.jsonl) | a detections file. \\[default: RUN/detections.jsonl, made by extract + segment when missing]"),
         geometric_only: Optional[bool] = typer.Option(None, "--geometric-only/--open-set", help="Drop the latent gate (the paper's ablation). \\[default: open-set]", rich_help_panel=_DA),
-        alpha: Optional[float] = typer.Option(None, "--alpha", help="Cosine-similarity gate on latents. \\[default: 0.8]", rich_help_panel=_DA),
+        alpha: Optional[float] = typer.Option(None, "--alpha", help="Cosine-similarity gate on latents. \\[default: auto = from the encoder's measured latent statistics, 0.8 for oracle latents]", rich_help_panel=_DA),
         beta: Optional[float] = typer.Option(None, "--beta", help="Chi-square probability of the Mahalanobis gate (3 dof). \\[default: 0.99]", rich_help_panel=_DA),
         search_radius: Optional[float] = typer.Option(None, "--search-radius", help="Candidate landmarks within this many metres. \\[default: 1.5]", rich_help_panel=_DA),
         pixel_sigma: Optional[float] = typer.Option(None, "--pixel-sigma", help="Detection centroid noise in pixels (bearing sigma = this / f). \\[default: 2]", rich_help_panel=_NOISE),

@@ -113,7 +113,7 @@ def noise_sweep(
                 run_cfg = dataclasses.replace(
                     cfg, backend=geometric_backend if variant == "geometric" else variant, geometric_only=variant == "geometric"
                 )
-                result = run_backend(detections.frames, odometry, slam_params(run_cfg, focal_length), detections.latent_dim)
+                result = run_backend(detections.frames, odometry, slam_params(run_cfg, focal_length, detections.header), detections.latent_dim)
                 seconds = time.perf_counter() - t0
                 quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations)
                 cells.append(SweepCell(

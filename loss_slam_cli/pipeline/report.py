@@ -13,7 +13,8 @@ from loss_slam_cli import __version__
 from loss_slam_cli.config import SlamConfig
 from loss_slam_cli.detections import DetectionsFile
 from loss_slam_cli.slam.backend import SlamParams, SlamResult
-from loss_slam_cli.slam.da_quality import association_quality
+from loss_slam_cli.slam.da_quality import association_quality, map_completeness
+from loss_slam_cli.slam.latent_gate import gate_alpha
 from loss_slam_cli.slam.odometry_source import KeyframeOdometry
 
 
@@ -66,7 +67,10 @@ def build_report(
     stages: dict[str, float],
     loop_seconds: float,
 ) -> dict[str, Any]:
-    quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations)
+    on_map = result.map_ids
+    quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations if o.landmark in on_map)
+    if quality is not None:
+        quality["detections_off_map"] = sum(1 for o in result.observations if o.landmark not in on_map and o.gt_object_id is not None)
     return {
         "loss_slam_version": __version__,
         "dataset": str(dataset_path),
@@ -76,6 +80,7 @@ def build_report(
         "odometry": odometry.label,
         "detections": {"path": str(det_path), "source": det_source, "header_source": detections.header.get("source")},
         "config": dataclasses.asdict(cfg),
+        "latent_gate": {"alpha": params.gates.alpha, "source": gate_alpha(cfg.alpha, detections.header)[1]},
         "noise": {
             "bearing_sigma_rad": params.noise.bearing_sigma,
             "range_sigma_m": f"{params.noise.range_sigma} + {params.noise.range_sigma_quadratic} * r^2",
@@ -92,8 +97,13 @@ def build_report(
         "stage_seconds": {k: round(v, 4) for k, v in stages.items()},
         "peak_rss_mb": round(peak_rss_mb(), 1),
         "landmarks": len(result.landmarks),
+        "lifecycle": result.lifecycle,
+        "merges": {"counts": result.merge_counts, "merged": result.merges},
         "factors": result.n_factors,
         "associations": result.association_counts(),
         "da_quality": quality,
+        "map_completeness": map_completeness(
+            ((o.landmark, o.gt_object_id) for o in result.observations), result.landmark_status, result.merges
+        ),
     }
 

@@ -30,6 +30,7 @@ from loss_slam_cli.pipeline.report import build_report
 from loss_slam_cli.progress import StageProgress
 from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.backend import KeyframeEstimate, SlamParams, SlamResult
+from loss_slam_cli.slam.latent_gate import gate_alpha
 from loss_slam_cli.slam.merging import MergeParams
 from loss_slam_cli.slam.noise_model import MeasurementNoise
 from loss_slam_cli.slam.odometry_source import KeyframeOdometry, keyframe_odometry, parse_odometry_spec
@@ -46,11 +47,11 @@ class SlamRun:
     dataset_format: str = ""
 
 
-def slam_params(cfg: SlamConfig, focal_length: float) -> SlamParams:
-    """The back end's parameters from the [slam] section."""
+def slam_params(cfg: SlamConfig, focal_length: float, header: dict[str, Any] | None = None) -> SlamParams:
+    """The back end's parameters from the [slam] section (alpha "auto": from the detections `header`)."""
     return SlamParams(
         backend=cfg.backend,
-        gates=GateParams(cfg.alpha, cfg.beta, cfg.search_radius, cfg.geometric_only),
+        gates=GateParams(gate_alpha(cfg.alpha, header)[0], cfg.beta, cfg.search_radius, cfg.geometric_only),
         noise=MeasurementNoise.from_pixels(cfg.pixel_sigma, focal_length, cfg.range_sigma, cfg.range_sigma_quadratic),
         prior_sigma=cfg.prior_sigma,
         relinearize_threshold=cfg.relinearize_threshold,
@@ -165,7 +166,7 @@ def run_slam(
     dataset_path, layout = Path(dataset_path), RunLayout(Path(run_dir))
     prep = prepare_run(dataset_path, layout, cfg, progress, overwrite=overwrite, on_ready=on_ready)
     detections, odometry, groundtruth = prep.detections, prep.odometry, prep.groundtruth
-    params = slam_params(cfg.slam, prep.focal_length)
+    params = slam_params(cfg.slam, prep.focal_length, detections.header)
     t2 = time.perf_counter()
     result = _back_end(detections, odometry, params, progress, on_keyframe)
     t3 = time.perf_counter()

@@ -140,8 +140,9 @@ class SlamResult:
     keyframe_cpu_seconds: np.ndarray  # CPU time of this process for each keyframe (robust on a busy machine)
     n_factors: int
     lifecycle: dict[str, int] = field(default_factory=dict)  # created, confirmed, tentative_at_end, discarded, merged
-    merges: list[dict[str, float | int]] = field(default_factory=list)  # keyframe, kept, merged, d2, cosine
+    merges: list[dict[str, float | int | None]] = field(default_factory=list)  # keyframe, kept, merged, d2, cosine, gt ids
     merge_counts: dict[str, int] = field(default_factory=dict)  # pairs tested and rejected by each test
+    landmark_status: list[str] = field(default_factory=list)  # per landmark id: confirmed | tentative | discarded | merged
     skipped_keyframes: list[int] = field(default_factory=list)  # set by the caller: frames it did not add
 
     @property
@@ -172,7 +173,7 @@ class Backend:
         self._measurements: list[tuple[np.ndarray, float]] = []  # bearing, range of each observation
         self._obs_of: dict[int, list[int]] = {}  # landmark -> observations whose factor involves it
         self._touched: set[int] = set()  # landmarks observed since the last merge check
-        self._merges: list[dict[str, float | int]] = []
+        self._merges: list[dict[str, float | int | None]] = []
         self._merge_counts = MergeCounts()
         self._stamps: list[float] = []
         self._frame_indices: list[int] = []
@@ -353,11 +354,19 @@ class Backend:
                 continue
             self._merge_counts.merged += 1
             keep, gone = survivor(lmap, c.a, c.b)
+            gt = {j: self._majority_object(j) for j in (keep, gone)}
             for o in list(self._obs_of.pop(gone, [])):
                 self._rewire(o, {gone: keep})
             lmap.merge(keep, gone, i)
             done.update((c.a, c.b))
-            self._merges.append({"keyframe": i, "kept": keep, "merged": gone, "d2": round(c.d2, 6), "cosine": round(c.cosine, 6)})
+            self._merges.append({"keyframe": i, "kept": keep, "merged": gone, "d2": round(c.d2, 6), "cosine": round(c.cosine, 6),
+                                 "gt_object_kept": gt[keep], "gt_object_merged": gt[gone]})
+
+    def _majority_object(self, j: int) -> int | None:
+        """The ground-truth object most of landmark j's detections came from (sim bookkeeping; None without)."""
+        ids = [self._observations[o].gt_object_id for o in self._obs_of.get(j, []) if self._observations[o].landmark == j]
+        ids = [g for g in ids if g is not None]
+        return max(sorted(set(ids)), key=ids.count) if ids else None
 
     def finish(self) -> SlamResult:
         """The final estimate of every keyframe and landmark (the back end may be fed further afterwards)."""
@@ -417,4 +426,5 @@ class Backend:
             lifecycle=lifecycle,
             merges=list(self._merges),
             merge_counts=self._merge_counts.as_dict(),
+            landmark_status=statuses,
         )
