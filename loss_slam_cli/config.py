@@ -114,11 +114,12 @@ class SlamConfig:
     # confirm_window s of the first; unconfirmed ones leave the map (docs/slam.md); 1 = confirmed at once
     confirm_observations: int = 2
     confirm_window: float = 2.0  # s
-    # duplicate merging: pairs within search_radius never seen in one keyframe, the latent gate (alpha)
+    # duplicate merging: pairs within search_radius rarely seen side by side, the latent gate (alpha)
     # and a chi-square position gate on their joint marginal
     merge: bool = True
     merge_beta: float = 0.99  # chi-square (3 dof) probability of the position gate
     merge_every: int = 5  # keyframes between duplicate checks
+    merge_max_co_observed: float = 0.5  # pairs seen side by side in more of their keyframes are two objects
     map_png: bool = True
 
 

@@ -77,9 +77,10 @@ class SlamParams:
         if self.confirm_observations < 1 or not self.confirm_window >= 0:
             raise UsageError("[slam] confirm_observations must be >= 1 and confirm_window >= 0 s, "
                              f"got {self.confirm_observations} and {self.confirm_window}")
-        if not 0.0 < self.merge.beta < 1.0 or self.merge.every < 1 or not self.merge.radius > 0:
-            raise UsageError("[slam] merge_beta must be in (0, 1), merge_every >= 1 and merge_radius > 0, "
-                             f"got {self.merge.beta}, {self.merge.every}, {self.merge.radius}")
+        m = self.merge
+        if not 0.0 < m.beta < 1.0 or m.every < 1 or not 0.0 <= m.max_co_observed <= 1.0:
+            raise UsageError("[slam] merge_beta must be in (0, 1), merge_every >= 1 and merge_max_co_observed in [0, 1], "
+                             f"got {m.beta}, {m.every}, {m.max_co_observed}")
 
 
 @dataclass(frozen=True)

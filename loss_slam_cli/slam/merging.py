@@ -2,8 +2,10 @@
 
 Two confirmed landmarks a, b are one object when (a tentative one has too little evidence to be tested:
 it is confirmed or discarded first)
-0. no keyframe had detections on both: the association model has one detection per object per frame
-   (exclusive assignment), so two landmarks seen side by side are two objects;
+0. they were seen side by side (by two detections of one keyframe) in at most `max_co_observed` of the
+   keyframes of the one seen less: the association model has one detection per object per frame (exclusive
+   assignment), so two landmarks seen side by side every time are two objects; a real front end
+   sometimes cuts one object in two, so an occasional joint sighting does not rule a merge out;
 1. they are within `radius` (the association's search radius) of each other (spatial index; a pre-filter),
 2. their latents pass the latent gate: cosine(latent_a, latent_b) > alpha (skipped with geometric_only),
 3. their positions agree within a chi-square gate on the joint marginal: with d = p_a - p_b and
@@ -34,6 +36,7 @@ class MergeParams:
     beta: float = 0.99  # chi-square (3 dof) probability of the position gate
     radius: float = 1.5  # m, pre-filter (the search radius)
     every: int = 5  # keyframes between checks
+    max_co_observed: float = 0.5  # share of keyframes with both landmarks seen, above which they are two objects
 
     @cached_property
     def d2_max(self) -> float:
@@ -77,7 +80,8 @@ def merge_candidates(
     counts.pairs += len(pairs)
     kept = []
     for a, b in sorted(pairs):
-        if lmap.records[a].keyframes & lmap.records[b].keyframes:
+        ka, kb = lmap.records[a].keyframes, lmap.records[b].keyframes
+        if len(ka & kb) > params.max_co_observed * min(len(ka), len(kb)):
             counts.rejected_co_observed += 1
             continue
         cos = float(lmap.latent(a) @ lmap.latent(b))

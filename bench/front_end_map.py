@@ -1,0 +1,255 @@
+"""Front end to map on unseen sim worlds, per encoder (bench/results/front_end_map.json).
+
+    python bench/front_end_map.py                                  # seeds 4201-4203, classic and tiny_dino
+    python bench/front_end_map.py --seeds 4201 --encoders classic  # quicker
+    python bench/front_end_map.py --work /tmp/fem                  # keep (and reuse) worlds and run folders
+
+For each world (the sample's shape: 84 keyframes at 5 Hz, 3 laps, 20 objects, 320x240, `loss-slam sim`) and
+encoder, `loss-slam slam` runs the front end (extract + segment, default presets) into a run folder; then the
+back end runs in-process on its detections, each detection labelled with the ground-truth object under its
+centroid in the sim's instance mask (None when the centroid is on the room, or the object under it covers
+< 30 % of the detection's area inside its box):
+- detection recall: the (keyframe, object) pairs of the oracle's detections (objects fully in view, >= 100 px)
+  that got a detection; precision: the share of detections that carry an object;
+- 3-D point error: |detection point - object centre| in the world (ground-truth pose), bearing error in
+  pixels, range error (m, detection - true range to the centre);
+- the map (report.json's fields): association precision/recall, objects mapped, landmarks per object,
+  spurious landmarks, merges;
+- APE (unaligned translation RMSE) of EM and of EM geometric-only against noisy-gt odometry x3
+  (odometry seeds 1-3, medians), and the per-keyframe CPU time of the last 10 % over the first 10 %.
+Worlds 4201-4203 are used by no test, default or training run (bench/latent_gate.py calibrates on 4101-4102).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from loss_slam_cli.atomic import write_text_atomic  # noqa: E402
+from loss_slam_cli.config import SlamConfig  # noqa: E402
+from loss_slam_cli.detections import DetectionsFile, FrameDetections, read_detections  # noqa: E402
+from loss_slam_cli.pipeline.accuracy import ape_rmse  # noqa: E402
+from loss_slam_cli.pipeline.backend_loop import run_backend  # noqa: E402
+from loss_slam_cli.pipeline.slam_run import focal_length, slam_params  # noqa: E402
+from loss_slam_cli.slam.da_quality import association_quality, map_completeness  # noqa: E402
+from loss_slam_cli.slam.odometry_source import OdometrySpec, keyframe_odometry  # noqa: E402
+from loss_slam_cli.trajectory import read_tum  # noqa: E402
+
+BENCH_SEEDS = (4201, 4202, 4203)
+ENCODERS = ("classic", "tiny_dino")
+WORLD = {"frames": 84, "loops": 3, "objects": 20, "width": 320, "height": 240}
+ODOMETRY_SEEDS = (1, 2, 3)
+MIN_COVER = 0.3
+
+
+def cli(*args: Any) -> None:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-m", "loss_slam_cli", *map(str, args)], capture_output=True, text=True, env=env)
+    if r.returncode:
+        raise SystemExit(f"loss-slam {' '.join(map(str, args))}: {r.stderr.strip()}")
+
+
+def make_world(work: Path, seed: int) -> Path:
+    out = work / "worlds" / f"s{seed}"
+    if not (out / "rgb.txt").is_file():
+        cli("sim", out, "--seed", seed, *(x for k, v in WORLD.items() for x in (f"--{k}", v)), "--force")
+    return out
+
+
+def front_end(work: Path, world: Path, seed: int, encoder: str) -> tuple[Path, float | None]:
+    """RUN/detections.jsonl of this world and encoder (made when missing; resumable), and its wall time."""
+    run = work / "runs" / f"s{seed}-{encoder}"
+    if (run / "detections.jsonl").is_file():
+        return run / "detections.jsonl", None
+    t0 = time.perf_counter()
+    cli("slam", world, "--encoder", encoder, "--run", run, "--odometry", "noisy-gt:3:1", "--no-progress", "--no-map-png")
+    return run / "detections.jsonl", time.perf_counter() - t0
+
+
+def _masks(world: Path) -> dict[float, Path]:
+    out = {}
+    for line in (world / "masks.txt").read_text().splitlines():
+        if line and not line.startswith("#"):
+            stamp, name = line.split()
+            out[round(float(stamp), 6)] = world / name
+    return out
+
+
+def label_detections(world: Path, detections: DetectionsFile) -> list[FrameDetections]:
+    """The detections with gt_object_id from the instance mask (see the module docstring)."""
+    masks = _masks(world)
+    frames = []
+    for f in detections.frames:
+        ids = cv2.imread(str(masks[round(f.timestamp, 6)]), cv2.IMREAD_UNCHANGED)
+        objs = []
+        for d in f.objects:
+            u = min(max(int(round(d.pixel[0])), 0), ids.shape[1] - 1)
+            v = min(max(int(round(d.pixel[1])), 0), ids.shape[0] - 1)
+            oid = int(ids[v, u])
+            x0, y0, x1, y1 = d.bbox
+            cover = float((ids[y0:y1, x0:x1] == oid).sum()) / max(d.area, 1)
+            objs.append(dataclasses.replace(d, gt_object_id=oid if oid > 0 and cover >= MIN_COVER else None))
+        frames.append(FrameDetections(f.frame_index, f.timestamp, objs, f.image_size, f.dropped_no_depth))
+    return frames
+
+
+def detection_quality(world: Path, frames: list[FrameDetections]) -> dict[str, Any]:
+    oracle = read_detections(world / "detections_oracle.jsonl")
+    visible = {(round(f.timestamp, 6), d.gt_object_id) for f in oracle.frames for d in f.objects}
+    found = {(round(f.timestamp, 6), d.gt_object_id) for f in frames for d in f.objects if d.gt_object_id is not None}
+    n = sum(len(f.objects) for f in frames)
+    labelled = sum(1 for f in frames for d in f.objects if d.gt_object_id is not None)
+    return {
+        "detections": n,
+        "recall": len(visible & found) / len(visible) if visible else None,
+        "precision": labelled / n if n else None,
+    }
+
+
+def point_errors(world: Path, frames: list[FrameDetections], fx: float) -> dict[str, Any]:
+    objects = {o["id"]: np.asarray(o["center"]) for o in json.loads((world / "objects.json").read_text())["objects"]}
+    gt = read_tum(world / "groundtruth.txt")
+    index = {round(t, 6): k for k, t in enumerate(gt.timestamps)}
+    poses = gt.poses()
+    err3, bearing_px, range_err, ranges = [], [], [], []
+    for f in frames:
+        T = poses[index[round(f.timestamp, 6)]]
+        for d in f.objects:
+            if d.gt_object_id is None:
+                continue
+            c_cam = T[:3, :3].T @ (objects[d.gt_object_id] - T[:3, 3])
+            err3.append(float(np.linalg.norm(d.point - c_cam)))
+            cos = float(np.clip(d.bearing @ c_cam / np.linalg.norm(c_cam), -1.0, 1.0))
+            bearing_px.append(float(np.arccos(cos)) * fx)
+            range_err.append(float(d.range - np.linalg.norm(c_cam)))
+            ranges.append(float(np.linalg.norm(c_cam)))
+    e = np.asarray(range_err)
+    return {
+        "median_3d_error_m": float(np.median(err3)) if err3 else None,
+        "p90_3d_error_m": float(np.percentile(err3, 90)) if err3 else None,
+        "bearing_rms_px": float(np.sqrt(np.mean(np.square(bearing_px)))) if bearing_px else None,
+        "range_error_median_m": float(np.median(e)) if len(e) else None,
+        "range_error_robust_std_m": float(1.4826 * np.median(np.abs(e - np.median(e)))) if len(e) else None,
+        "samples": {"bearing_px": bearing_px, "range_error_m": range_err, "range_m": ranges},
+    }
+
+
+def world_K(world: Path) -> np.ndarray:
+    fx, fy, cx, cy = read_detections(world / "detections_oracle.jsonl").header["intrinsics"]
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def back_end(world: Path, detections: DetectionsFile, frames: list[FrameDetections], overrides: dict[str, Any]) -> dict[str, Any]:
+    gt = read_tum(world / "groundtruth.txt")
+    K = world_K(world)
+    stamps = np.array([f.timestamp for f in frames])
+    runs = []
+    for seed in ODOMETRY_SEEDS:
+        cfg = dataclasses.replace(SlamConfig(), **overrides)
+        odometry = keyframe_odometry(
+            OdometrySpec("noisy-gt", multiplier=3, seed=seed), stamps, dataset_odometry=None, groundtruth=gt,
+            sigma_rotation=0.0, sigma_translation=0.0, noisy_gt_base_std=cfg.noisy_gt_base_std, max_gap=1.0,
+        )
+        row: dict[str, Any] = {"odometry_ape_m": ape_rmse(gt, odometry.trajectory(), align=False)}
+        for name, geometric in (("em", False), ("em_geometric_only", True)):
+            params = slam_params(dataclasses.replace(cfg, geometric_only=geometric), focal_length(cfg, detections, K), detections.header)
+            result = run_backend(frames, odometry, params, detections.latent_dim)
+            row[f"{name}_ape_m"] = ape_rmse(gt, result.trajectory, align=False)
+            if not geometric:
+                on_map = result.map_ids
+                row["da_quality"] = association_quality((o.landmark, o.gt_object_id) for o in result.observations if o.landmark in on_map)
+                row["map"] = map_completeness(((o.landmark, o.gt_object_id) for o in result.observations), result.landmark_status, result.merges)
+                row["lifecycle"] = result.lifecycle
+                row["alpha"] = params.gates.alpha
+                cpu = result.keyframe_cpu_seconds
+                n = max(1, len(cpu) // 10)
+                row["per_keyframe_cpu_last_over_first"] = float(cpu[-n:].mean() / cpu[:n].mean())
+        runs.append(row)
+    return {"per_odometry_seed": runs, **_medians(runs)}
+
+
+def _medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    med = lambda f: float(np.median([f(r) for r in runs]))  # noqa: E731
+    return {
+        "odometry_ape_m": med(lambda r: r["odometry_ape_m"]),
+        "em_ape_m": med(lambda r: r["em_ape_m"]),
+        "em_geometric_only_ape_m": med(lambda r: r["em_geometric_only_ape_m"]),
+        "em_over_odometry": med(lambda r: r["em_ape_m"] / r["odometry_ape_m"]),
+        "association_precision": med(lambda r: r["da_quality"]["precision"]),
+        "association_recall": med(lambda r: r["da_quality"]["recall"]),
+        "objects_mapped_fraction": med(lambda r: r["map"]["objects_mapped_fraction"]),
+        "duplicate_landmarks_per_object": med(lambda r: r["map"]["duplicate_landmarks_per_object"]),
+        "spurious_fraction": med(lambda r: r["map"]["spurious_fraction"]),
+        "map_landmarks": med(lambda r: r["map"]["map_landmarks"]),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(BENCH_SEEDS))
+    ap.add_argument("--encoders", nargs="+", default=list(ENCODERS))
+    ap.add_argument("--work", type=Path, default=Path("/tmp/loss-slam-front-end-map"))
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="[slam] overrides, e.g. confirm_observations=3")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "front_end_map.json")
+    args = ap.parse_args(argv)
+    overrides = {k: json.loads(v) if v[:1].isdigit() or v in ("true", "false") else v for k, v in (s.split("=", 1) for s in args.set)}
+    from machine_info import machine_info
+
+    results = []
+    for seed in args.seeds:
+        world = make_world(args.work, seed)
+        for encoder in args.encoders:
+            path, seconds = front_end(args.work, world, seed, encoder)
+            detections = read_detections(path)
+            frames = label_detections(world, detections)
+            fx = float(world_K(world)[0, 0])
+            points = point_errors(world, frames, fx)
+            entry = {
+                "world": seed, "encoder": encoder, "front_end_seconds": seconds,
+                "detection": detection_quality(world, frames),
+                "points": {k: v for k, v in points.items() if k != "samples"},
+                "slam": back_end(world, detections, frames, overrides),
+            }
+            results.append(entry)
+            s = entry["slam"]
+            print(f"s{seed} {encoder}: det P/R {entry['detection']['precision']:.2f}/{entry['detection']['recall']:.2f} "
+                  f"point err {points['median_3d_error_m']:.3f} m, assoc P/R {s['association_precision']:.3f}/{s['association_recall']:.3f}, "
+                  f"mapped {s['objects_mapped_fraction']:.2f}, dup/obj {s['duplicate_landmarks_per_object']:.2f}, "
+                  f"spurious {s['spurious_fraction']:.2f}, APE odo {s['odometry_ape_m']:.3f} EM {s['em_ape_m']:.3f} "
+                  f"geo {s['em_geometric_only_ape_m']:.3f}", flush=True)
+    summary = {}
+    for encoder in args.encoders:
+        rows = [r["slam"] for r in results if r["encoder"] == encoder]
+        dets = [r["detection"] for r in results if r["encoder"] == encoder]
+        summary[encoder] = {
+            "detection_precision": float(np.median([d["precision"] for d in dets])),
+            "detection_recall": float(np.median([d["recall"] for d in dets])),
+            **{k: float(np.median([r[k] for r in rows])) for k in _medians([rows[0]["per_odometry_seed"][0]]) if k in rows[0]},
+        }
+    doc = {
+        "bench": "front_end_map", "date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine_info(),
+        "settings": {"world": WORLD, "seeds": args.seeds, "odometry": "noisy-gt x3, seeds " + ", ".join(map(str, ODOMETRY_SEEDS)),
+                     "slam_overrides": overrides, "front_end": "loss-slam slam defaults (paper presets)", "min_cover": MIN_COVER},
+        "summary": summary, "results": results,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(args.out, json.dumps(doc, indent=1) + "\n")
+    print(json.dumps(summary, indent=1))
+
+
+if __name__ == "__main__":
+    main()
