@@ -96,11 +96,12 @@ class SlamConfig:
     alpha: float | str = "auto"
     beta: float = 0.99  # chi-square (3 dof) probability of the Mahalanobis gate
     search_radius: float = 1.5  # m, candidate landmarks around the detection's predicted world point
-    # landmark measurement noise: bearing pixel_sigma / f (rad), range range_sigma + range_sigma_quadratic * r^2
-    pixel_sigma: float = 2.0  # px
+    # landmark measurement noise: bearing pixel_sigma / f (rad), range range_sigma + range_sigma_quadratic * r^2;
+    # "auto" = the spread measured for the detections' encoder, else 2 px and 0.02 m (docs/slam.md)
+    pixel_sigma: float | str = "auto"  # px
     focal_length: float = 0.0  # px; 0 = from the detections header, else the dataset's intrinsics
-    range_sigma: float = 0.02  # m
-    range_sigma_quadratic: float = 0.01  # 1/m
+    range_sigma: float | str = "auto"  # m
+    range_sigma_quadratic: float = 0.01  # 1/m (with a given range_sigma or the fallback)
     # odometry between consecutive keyframes (dataset / TUM-file sources; noisy-gt uses its own known std)
     odometry_sigma_translation: float = 0.01  # m per keyframe step
     odometry_sigma_rotation: float = 0.005  # rad per keyframe step

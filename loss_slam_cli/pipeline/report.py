@@ -14,7 +14,6 @@ from loss_slam_cli.config import SlamConfig
 from loss_slam_cli.detections import DetectionsFile
 from loss_slam_cli.slam.backend import SlamParams, SlamResult
 from loss_slam_cli.slam.da_quality import association_quality, map_completeness
-from loss_slam_cli.slam.latent_gate import gate_alpha
 from loss_slam_cli.slam.odometry_source import KeyframeOdometry
 
 
@@ -66,6 +65,7 @@ def build_report(
     detections: DetectionsFile,
     stages: dict[str, float],
     loop_seconds: float,
+    sources: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     on_map = result.map_ids
     quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations if o.landmark in on_map)
@@ -80,8 +80,9 @@ def build_report(
         "odometry": odometry.label,
         "detections": {"path": str(det_path), "source": det_source, "header_source": detections.header.get("source")},
         "config": dataclasses.asdict(cfg),
-        "latent_gate": {"alpha": params.gates.alpha, "source": gate_alpha(cfg.alpha, detections.header)[1]},
+        "latent_gate": {"alpha": params.gates.alpha, "source": (sources or {}).get("alpha", "")},
         "noise": {
+            "source": (sources or {}).get("noise", ""),
             "bearing_sigma_rad": params.noise.bearing_sigma,
             "range_sigma_m": f"{params.noise.range_sigma} + {params.noise.range_sigma_quadratic} * r^2",
             "odometry_sigma_rotation_rad": odometry.sigma_rotation,

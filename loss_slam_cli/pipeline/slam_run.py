@@ -32,7 +32,7 @@ from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.backend import KeyframeEstimate, SlamParams, SlamResult
 from loss_slam_cli.slam.latent_gate import gate_alpha
 from loss_slam_cli.slam.merging import MergeParams
-from loss_slam_cli.slam.noise_model import MeasurementNoise
+from loss_slam_cli.slam.noise_model import MeasurementNoise, measurement_noise
 from loss_slam_cli.slam.odometry_source import KeyframeOdometry, keyframe_odometry, parse_odometry_spec
 from loss_slam_cli.trajectory import Trajectory
 
@@ -48,11 +48,11 @@ class SlamRun:
 
 
 def slam_params(cfg: SlamConfig, focal_length: float, header: dict[str, Any] | None = None) -> SlamParams:
-    """The back end's parameters from the [slam] section (alpha "auto": from the detections `header`)."""
+    """The back end's parameters from the [slam] section ("auto": from the encoder the detections `header` names)."""
     return SlamParams(
         backend=cfg.backend,
-        gates=GateParams(gate_alpha(cfg.alpha, header)[0], cfg.beta, cfg.search_radius, cfg.geometric_only),
-        noise=MeasurementNoise.from_pixels(cfg.pixel_sigma, focal_length, cfg.range_sigma, cfg.range_sigma_quadratic),
+        gates=GateParams(resolved_alpha(cfg, header)[0], cfg.beta, cfg.search_radius, cfg.geometric_only),
+        noise=resolved_noise(cfg, focal_length, header)[0],
         prior_sigma=cfg.prior_sigma,
         relinearize_threshold=cfg.relinearize_threshold,
         relinearize_skip=cfg.relinearize_skip,
@@ -61,6 +61,23 @@ def slam_params(cfg: SlamConfig, focal_length: float, header: dict[str, Any] | N
         confirm_window=cfg.confirm_window,
         merge=MergeParams(cfg.merge, cfg.merge_beta, cfg.search_radius, cfg.merge_every, cfg.merge_max_co_observed),
     )
+
+
+def _statistics(header: dict[str, Any] | None) -> dict[str, Any] | None:
+    from loss_slam_cli.encoder.gate_statistics import gate_statistics
+
+    return gate_statistics((header or {}).get("encoder"))
+
+
+def resolved_alpha(cfg: SlamConfig, header: dict[str, Any] | None) -> tuple[float, str]:
+    """alpha and where it came from: given, or the measured statistics of the detections' encoder."""
+    return gate_alpha(cfg.alpha, _statistics(header))
+
+
+def resolved_noise(cfg: SlamConfig, focal_length: float, header: dict[str, Any] | None) -> tuple[MeasurementNoise, str]:
+    """The measurement noise and where it came from: given, or measured for the detections' encoder."""
+    measured = (_statistics(header) or {}).get("point_noise")
+    return measurement_noise(cfg.pixel_sigma, cfg.range_sigma, cfg.range_sigma_quadratic, focal_length, measured)
 
 
 def focal_length(cfg: SlamConfig, detections: DetectionsFile, K: np.ndarray | None) -> float:
@@ -174,6 +191,7 @@ def run_slam(
     report = build_report(
         result, odometry, cfg.slam, params, dataset_path, layout.root, prep.detections_path, prep.detections_source,
         detections, stages, t3 - t2,
+        {"alpha": resolved_alpha(cfg.slam, detections.header)[1], "noise": resolved_noise(cfg.slam, prep.focal_length, detections.header)[1]},
     )
     if groundtruth is not None:
         report["ape_vs_groundtruth"] = {

@@ -1,14 +1,16 @@
 """The latent gate's threshold alpha: given, or from the encoder's measured latent statistics.
 
-Each offline encoder states, in its description (recorded in the feature store's manifest and copied into
-the detections header as `encoder`), how cosine similarity between detection latents is distributed
-(`latent_similarity`, measured by bench/latent_gate.py on held-out sim worlds through the whole front end):
-between re-observations of one object, and between objects that look different. Its `alpha` is the
-cosine that different-looking objects exceed at the stated false-match rate.
+Each offline encoder states how cosine similarity between detection latents is distributed (measured by
+bench/latent_gate.py on held-out sim worlds through the whole front end; encoder/gate_statistics.py finds
+them from the detections header's encoder description): between a detection and the mean of its own
+object's other detections (re-observations), and between it and other-looking objects within the search
+radius. Its `alpha` follows the rule stated with it (the lower of: the cosine that the stated share of
+other-looking neighbours exceed, the false-match rate; the cosine that keeps the stated share of
+re-observations).
 
-[slam] alpha = "auto" (the default) takes that `alpha`; detections without it (the oracle's, an external
-detector's, a feature store written before the statistics existed) get FALLBACK_ALPHA, the value chosen
-for the oracle's latents. A number (config or --alpha) always wins.
+[slam] alpha = "auto" (the default) takes that `alpha`; detections without statistics (the oracle's, an
+external detector's, an encoder or settings never measured) get FALLBACK_ALPHA, the value chosen for the
+oracle's latents. A number (config or --alpha) always wins.
 """
 
 from __future__ import annotations
@@ -21,14 +23,13 @@ AUTO = "auto"
 FALLBACK_ALPHA = 0.8
 
 
-def gate_alpha(setting: float | str, header: dict[str, Any] | None) -> tuple[float, str]:
-    """(alpha, where it came from) for a [slam] alpha setting and a detections header (None: not known yet)."""
+def gate_alpha(setting: float | str, statistics: dict[str, Any] | None) -> tuple[float, str]:
+    """(alpha, where it came from) for a [slam] alpha setting and the encoder's statistics (None: none known)."""
     if isinstance(setting, str):
         if setting != AUTO:
             raise UsageError(f"--alpha ([slam] alpha) must be a number or \"{AUTO}\", got {setting!r}")
-        stats = ((header or {}).get("encoder") or {}).get("latent_similarity") or {}
-        if "alpha" in stats:
-            name = (header or {}).get("encoder", {}).get("name", "the encoder")
-            return float(stats["alpha"]), f"auto: {name}'s latent statistics (false-match rate {stats.get('false_match_rate')})"
-        return FALLBACK_ALPHA, f"auto: no latent statistics in the detections header, fallback {FALLBACK_ALPHA}"
+        latent = (statistics or {}).get("latent") or {}
+        if "alpha" in latent:
+            return float(latent["alpha"]), f"auto: {statistics.get('encoder', 'the encoder')}'s measured latents ({latent.get('rule', '')})"
+        return FALLBACK_ALPHA, f"auto: no measured latent statistics for these detections, fallback {FALLBACK_ALPHA}"
     return float(setting), "given"

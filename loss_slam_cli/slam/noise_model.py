@@ -9,6 +9,12 @@ A centroid that is off by `pixel_sigma` pixels moves the ray by pixel_sigma / f 
 (structured light, ToF, stereo) lose precision roughly with the square of the distance, and the constant
 term covers the spread of depth inside an object mask at short range.
 
+"auto" (the default of pixel_sigma and range_sigma) takes the spread measured for the detections' encoder
+through the whole front end (bench/latent_gate.py: detections about their object's mean detected point):
+`bearing_sigma_rad`, `range_sigma_m` and `range_sigma_quadratic`; without a measurement (the oracle's
+detections, an unmeasured encoder) the fallbacks FALLBACK_PIXEL_SIGMA px and FALLBACK_RANGE_SIGMA m
+(+ range_sigma_quadratic * r^2) apply. A number always wins.
+
 Odometry between consecutive keyframes: diagonal in gtsam's Pose3 tangent order (rx, ry, rz, tx, ty, tz).
 """
 
@@ -20,6 +26,10 @@ import gtsam
 import numpy as np
 
 from loss_slam_cli.errors import UsageError
+
+AUTO = "auto"
+FALLBACK_PIXEL_SIGMA = 2.0  # px
+FALLBACK_RANGE_SIGMA = 0.02  # m
 
 
 def _positive(name: str, value: float) -> float:
@@ -52,6 +62,44 @@ class MeasurementNoise:
 
     def model(self, measured_range: float) -> gtsam.noiseModel.Diagonal:
         return gtsam.noiseModel.Diagonal.Sigmas(self.sigmas(measured_range))
+
+
+def _auto_or_number(name: str, value: float | str) -> float | None:
+    if isinstance(value, str):
+        if value != AUTO:
+            raise UsageError(f"{name} must be a number or \"{AUTO}\", got {value!r}")
+        return None
+    return float(value)
+
+
+def measurement_noise(
+    pixel_sigma: float | str, range_sigma: float | str, range_sigma_quadratic: float, focal_length: float,
+    measured: dict[str, float] | None,
+) -> tuple[MeasurementNoise, str]:
+    """The noise model for these settings ("auto": `measured`, else the fallbacks) and where it came from."""
+    pixel = _auto_or_number("--pixel-sigma ([slam] pixel_sigma)", pixel_sigma)
+    rng = _auto_or_number("--range-sigma ([slam] range_sigma)", range_sigma)
+    f = _positive("focal length", focal_length)
+    sources = []
+    if pixel is not None:
+        bearing = _positive("pixel_sigma", pixel) / f
+        sources.append("bearing given")
+    elif measured:
+        bearing = float(measured["bearing_sigma_rad"])
+        sources.append("bearing measured")
+    else:
+        bearing = FALLBACK_PIXEL_SIGMA / f
+        sources.append(f"bearing fallback {FALLBACK_PIXEL_SIGMA} px")
+    if rng is not None:
+        r0, r2 = rng, range_sigma_quadratic
+        sources.append("range given")
+    elif measured:
+        r0, r2 = float(measured["range_sigma_m"]), float(measured["range_sigma_quadratic"])
+        sources.append("range measured")
+    else:
+        r0, r2 = FALLBACK_RANGE_SIGMA, range_sigma_quadratic
+        sources.append(f"range fallback {FALLBACK_RANGE_SIGMA} m")
+    return MeasurementNoise(bearing, r0, r2), ", ".join(sources)
 
 
 def odometry_model(sigma_rotation: float, sigma_translation: float) -> gtsam.noiseModel.Diagonal:

@@ -1,0 +1,183 @@
+"""Latent and point statistics of the real front end, per encoder, for the back end's gates
+(bench/results/latent_gate.json; the numbers go into each encoder's description, see docs/slam.md).
+
+    python bench/latent_gate.py                       # calibration worlds 4101, 4102; classic and tiny_dino
+    python bench/latent_gate.py --work /tmp/fem       # reuse bench/front_end_map.py's worlds and run folders
+
+Worlds of the sample's shape (bench/front_end_map.py's WORLD), seeds no test, default, training or benchmark
+uses; the front end at its defaults; each detection labelled with its ground-truth object (front_end_map.py).
+- cosine similarity, as the latent gate sees it: a detection's latent against the mean latent of the other
+  detections of its own object (re-observation) and of every other object (different objects: split into
+  other-looking, i.e. another appearance, and look-alikes, the sim's repeated textures);
+- alpha at a false-match rate FMR: the cosine that FMR of the other-looking pairs within the search radius
+  (the candidates the gate sees) exceed, and the share of re-observations it keeps; the encoder's `alpha` is
+  the lower of the threshold at FMR 0.05 and the one that keeps 90 % of re-observations: a latent false match
+  still has to pass the Mahalanobis gate, a missed re-observation always makes a new landmark;
+- point noise about each object's mean detected point (what a landmark converges to): bearing deviation
+  (rad; per axis, from the median of the Rayleigh-distributed angle) and range deviation (m: robust std per
+  range quartile, fitted as a + b r^2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from front_end_map import WORLD, front_end, label_detections, make_world  # noqa: E402
+
+from loss_slam_cli.atomic import write_text_atomic  # noqa: E402
+from loss_slam_cli.config import SlamConfig  # noqa: E402
+from loss_slam_cli.detections import read_detections  # noqa: E402
+from loss_slam_cli.trajectory import read_tum  # noqa: E402
+
+CALIBRATION_SEEDS = (4101, 4102)
+FALSE_MATCH_RATES = (0.01, 0.05, 0.1)
+FALSE_MATCH_RATE, MISS_RATE = 0.05, 0.1  # the stated rule: alpha = min(threshold at FMR, threshold at miss rate)
+SEARCH_RADIUS = SlamConfig().search_radius
+QUANTILES = (0.01, 0.05, 0.1, 0.25, 0.5, 0.75, 0.9, 0.95, 0.99)
+
+
+def _collect(world: Path, frames, seed: int) -> list[dict[str, Any]]:
+    """Per labelled detection: object, appearance, latent, world point, camera pose, bearing, range."""
+    objects = {o["id"]: o for o in json.loads((world / "objects.json").read_text())["objects"]}
+    gt = read_tum(world / "groundtruth.txt")
+    index = {round(t, 6): k for k, t in enumerate(gt.timestamps)}
+    poses = gt.poses()
+    out = []
+    for f in frames:
+        T = poses[index[round(f.timestamp, 6)]]
+        for d in f.objects:
+            if d.gt_object_id is not None:
+                out.append({"object": (seed, d.gt_object_id), "appearance": objects[d.gt_object_id]["appearance_id"],
+                            "center": np.asarray(objects[d.gt_object_id]["center"]),
+                            "latent": d.latent, "world": T[:3, :3] @ d.point + T[:3, 3], "T": T,
+                            "bearing": d.bearing, "range": d.range})
+    return out
+
+
+def cosines(dets: list[dict[str, Any]], radius: float) -> dict[str, np.ndarray]:
+    """Detection vs leave-one-out mean of its own object, and vs the mean of every other object (those within
+    `radius` of it, the candidates the gate sees, apart)."""
+    ids = sorted({d["object"] for d in dets})
+    sums = {o: np.sum([d["latent"] for d in dets if d["object"] == o], axis=0) for o in ids}
+    app = {d["object"]: d["appearance"] for d in dets}
+    center = {d["object"]: d["center"] for d in dets}
+    same, other, alike, near = [], [], [], []
+    unit = lambda v: v / max(np.linalg.norm(v), 1e-12)  # noqa: E731
+    for d in dets:
+        own = sums[d["object"]] - d["latent"]
+        if np.linalg.norm(own) > 1e-9:
+            same.append(float(d["latent"] @ unit(own)))
+        for o in ids:
+            if o != d["object"]:
+                cos = float(d["latent"] @ unit(sums[o]))
+                (alike if app[o] == d["appearance"] else other).append(cos)
+                if app[o] != d["appearance"] and np.linalg.norm(center[o] - d["center"]) <= radius:
+                    near.append(cos)
+    return {"same_object": np.array(same), "other_looking": np.array(other), "other_looking_nearby": np.array(near),
+            "look_alikes": np.array(alike)}
+
+
+def point_noise(dets: list[dict[str, Any]]) -> dict[str, float]:
+    """Spread of detections about their object's mean detected point, in bearing and range."""
+    means = {o: np.mean([d["world"] for d in dets if d["object"] == o], axis=0) for o in {d["object"] for d in dets}}
+    angles, dr, ranges = [], [], []
+    for d in dets:
+        T = d["T"]
+        p = T[:3, :3].T @ (means[d["object"]] - T[:3, 3])
+        angles.append(float(np.arccos(np.clip(d["bearing"] @ p / np.linalg.norm(p), -1.0, 1.0))))
+        dr.append(float(d["range"] - np.linalg.norm(p)))
+        ranges.append(float(np.linalg.norm(p)))
+    a, b = _range_model(np.asarray(ranges), np.asarray(dr))
+    return {
+        "bearing_sigma_rad": round(float(np.median(angles) / np.sqrt(2 * np.log(2))), 5),
+        "range_sigma_m": round(a, 4),
+        "range_sigma_quadratic": round(b, 5),
+        "detections": len(dets),
+    }
+
+
+def _robust_std(x: np.ndarray) -> float:
+    return float(1.4826 * np.median(np.abs(x - np.median(x))))
+
+
+def _range_model(ranges: np.ndarray, errors: np.ndarray, bins: int = 4) -> tuple[float, float]:
+    """sigma(r) = a + b r^2 (a, b >= 0) fitted to the robust std of the range deviation in range quartiles."""
+    edges = np.quantile(ranges, np.linspace(0, 1, bins + 1))
+    r2, sd = [], []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (ranges >= lo) & (ranges <= hi)
+        if sel.sum() >= 10:
+            r2.append(float(np.median(ranges[sel]) ** 2))
+            sd.append(_robust_std(errors[sel]))
+    if len(r2) >= 2:
+        b, a = np.polyfit(r2, sd, 1)
+        if b >= 0 and a >= 0:
+            return float(a), float(b)
+    return _robust_std(errors), 0.0
+
+
+def gate_statistics(c: dict[str, np.ndarray]) -> dict[str, Any]:
+    q = lambda x: {f"q{int(p * 100):02d}": round(float(np.quantile(x, p)), 4) for p in QUANTILES} if len(x) else {}  # noqa: E731
+    thresholds = {}
+    for fmr in FALSE_MATCH_RATES:
+        alpha = float(np.quantile(c["other_looking_nearby"], 1.0 - fmr))
+        thresholds[str(fmr)] = {"alpha": round(alpha, 4), "re_observations_kept": round(float((c["same_object"] > alpha).mean()), 4),
+                                "look_alikes_passed": round(float((c["look_alikes"] > alpha).mean()), 4) if len(c["look_alikes"]) else None}
+    at_fmr = float(np.quantile(c["other_looking_nearby"], 1.0 - FALSE_MATCH_RATE))
+    at_miss = float(np.quantile(c["same_object"], MISS_RATE))
+    alpha = min(at_fmr, at_miss)
+    return {
+        "alpha": round(alpha, 3),
+        "rule": f"min(cosine exceeded by {FALSE_MATCH_RATE:g} of other-looking neighbours = {at_fmr:.3f}, "
+                f"cosine keeping {1 - MISS_RATE:g} of re-observations = {at_miss:.3f})",
+        "false_match_rate_at_alpha": round(float((c["other_looking_nearby"] > alpha).mean()), 4),
+        "re_observations_kept_at_alpha": round(float((c["same_object"] > alpha).mean()), 4),
+        "pairs": {k: int(len(v)) for k, v in c.items()},
+        "quantiles": {k: q(v) for k, v in c.items()},
+        "at_false_match_rate": thresholds,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(CALIBRATION_SEEDS))
+    ap.add_argument("--encoders", nargs="+", default=["classic", "tiny_dino"])
+    ap.add_argument("--work", type=Path, default=Path("/tmp/loss-slam-front-end-map"))
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "latent_gate.json")
+    args = ap.parse_args(argv)
+    from machine_info import machine_info
+
+    per_encoder = {}
+    for encoder in args.encoders:
+        dets_all: list[dict[str, Any]] = []
+        cos_all: dict[str, list[float]] = {"same_object": [], "other_looking": [], "other_looking_nearby": [], "look_alikes": []}
+        for seed in args.seeds:
+            world = make_world(args.work, seed)
+            path, _ = front_end(args.work, world, seed, encoder)
+            detections = read_detections(path)
+            dets = _collect(world, label_detections(world, detections), seed)
+            dets_all.extend(dets)
+            for k, v in cosines(dets, SEARCH_RADIUS).items():
+                cos_all[k].extend(v.tolist())
+        stats = gate_statistics({k: np.asarray(v) for k, v in cos_all.items()})
+        per_encoder[encoder] = {"latent": stats, "point_noise": point_noise(dets_all), "settings": detections.header.get("encoder")}
+        print(encoder, json.dumps(stats["at_false_match_rate"]), json.dumps(per_encoder[encoder]["point_noise"]), flush=True)
+    doc = {"bench": "latent_gate", "date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine_info(),
+           "settings": {"world": WORLD, "seeds": args.seeds, "front_end": "loss-slam slam defaults (paper presets)"},
+           "encoders": per_encoder}
+    write_text_atomic(args.out, json.dumps(doc, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
