@@ -16,7 +16,8 @@ centroid in the sim's instance mask (None when the centroid is on the room, or t
 - the map (report.json's fields): association precision/recall, objects mapped, landmarks per object,
   spurious landmarks, merges;
 - APE (unaligned translation RMSE) of EM and of EM geometric-only against noisy-gt odometry x3
-  (odometry seeds 1-3, medians), and the per-keyframe CPU time of the last 10 % over the first 10 %.
+  (odometry seeds 1-3, medians), and the per-keyframe CPU time of the last 10 % over the first 10 %;
+each with the [slam] defaults and with the back end as it was before issue 15 (BEFORE).
 Worlds 4201-4203 are used by no test, default or training run (bench/latent_gate.py calibrates on 4101-4102).
 """
 
@@ -53,6 +54,8 @@ BENCH_SEEDS = (4201, 4202, 4203)
 ENCODERS = ("classic", "tiny_dino")
 WORLD = {"frames": 84, "loops": 3, "objects": 20, "width": 320, "height": 240}
 ODOMETRY_SEEDS = (1, 2, 3)
+# the back end as it was before issue 15: no lifecycle, no merging, alpha 0.8, 2 px, 0.02 m + 0.01 r^2
+BEFORE = {"confirm_observations": 1, "merge": False, "alpha": 0.8, "pixel_sigma": 2.0, "range_sigma": 0.02}
 MIN_COVER = 0.3
 
 
@@ -195,6 +198,7 @@ def _medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "duplicate_landmarks_per_object": med(lambda r: r["map"]["duplicate_landmarks_per_object"]),
         "spurious_fraction": med(lambda r: r["map"]["spurious_fraction"]),
         "map_landmarks": med(lambda r: r["map"]["map_landmarks"]),
+        "per_keyframe_cpu_last_over_first": med(lambda r: r["per_keyframe_cpu_last_over_first"]),
     }
 
 
@@ -223,6 +227,7 @@ def main(argv: list[str] | None = None) -> None:
                 "detection": detection_quality(world, frames),
                 "points": {k: v for k, v in points.items() if k != "samples"},
                 "slam": back_end(world, detections, frames, overrides),
+                "slam_before_issue_15": back_end(world, detections, frames, {**overrides, **BEFORE}),
             }
             results.append(entry)
             s = entry["slam"]
@@ -232,13 +237,17 @@ def main(argv: list[str] | None = None) -> None:
                   f"spurious {s['spurious_fraction']:.2f}, APE odo {s['odometry_ape_m']:.3f} EM {s['em_ape_m']:.3f} "
                   f"geo {s['em_geometric_only_ape_m']:.3f}", flush=True)
     summary = {}
-    for encoder in args.encoders:
-        rows = [r["slam"] for r in results if r["encoder"] == encoder]
-        dets = [r["detection"] for r in results if r["encoder"] == encoder]
+    for encoder in {r["encoder"] for r in results}:
+        mine = [r for r in results if r["encoder"] == encoder]
+        median = lambda rows, k: float(np.median([r[k] for r in rows]))  # noqa: E731
+        keys = [k for k, v in mine[0]["slam"].items() if isinstance(v, float)]
         summary[encoder] = {
-            "detection_precision": float(np.median([d["precision"] for d in dets])),
-            "detection_recall": float(np.median([d["recall"] for d in dets])),
-            **{k: float(np.median([r[k] for r in rows])) for k in _medians([rows[0]["per_odometry_seed"][0]]) if k in rows[0]},
+            "worlds": [r["world"] for r in mine],
+            "detection_precision": median([r["detection"] for r in mine], "precision"),
+            "detection_recall": median([r["detection"] for r in mine], "recall"),
+            "median_3d_error_m": median([r["points"] for r in mine], "median_3d_error_m"),
+            "defaults": {k: median([r["slam"] for r in mine], k) for k in keys},
+            "before_issue_15": {k: median([r["slam_before_issue_15"] for r in mine], k) for k in keys},
         }
     doc = {
         "bench": "front_end_map", "date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine_info(),

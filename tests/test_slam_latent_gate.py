@@ -3,18 +3,33 @@
 import pytest
 
 from loss_slam_cli.config import ConfigError, load_config
+from loss_slam_cli.encoder.gate_statistics import gate_statistics
 from loss_slam_cli.errors import UsageError
 from loss_slam_cli.slam.latent_gate import FALLBACK_ALPHA, gate_alpha
 
 
 def test_auto_alpha_follows_the_encoder_and_a_number_wins():
-    header = {"encoder": {"name": "classic", "latent_similarity": {"alpha": 0.91, "false_match_rate": 0.05}}}
-    assert gate_alpha("auto", header)[0] == 0.91 and "classic" in gate_alpha("auto", header)[1]
-    assert gate_alpha(0.5, header) == (0.5, "given")
-    assert gate_alpha("auto", {"source": "oracle"})[0] == FALLBACK_ALPHA
+    stats = {"encoder": "classic", "latent": {"alpha": 0.71, "rule": "min(...)"}}
+    assert gate_alpha("auto", stats)[0] == 0.71 and "classic" in gate_alpha("auto", stats)[1]
+    assert gate_alpha(0.5, stats) == (0.5, "given")
     assert gate_alpha("auto", None)[0] == FALLBACK_ALPHA
     with pytest.raises(UsageError, match="alpha"):
-        gate_alpha("high", header)
+        gate_alpha("high", stats)
+
+
+def test_measured_statistics_apply_to_the_settings_they_were_measured_with():
+    from loss_slam_cli.encoder.classic import CLASSIC_GATE_STATISTICS, ClassicEncoder, ClassicParams
+    from loss_slam_cli.pipeline.slam_run import resolved_alpha
+    from loss_slam_cli.config import SlamConfig
+
+    measured = ClassicEncoder(ClassicParams(**CLASSIC_GATE_STATISTICS["measured_with"])).describe()
+    other = ClassicEncoder(ClassicParams(load_size=200, stride=8)).describe()
+    assert gate_statistics(measured) is CLASSIC_GATE_STATISTICS and gate_statistics(other) is None
+    alpha = CLASSIC_GATE_STATISTICS["latent"]["alpha"]
+    assert -1 < alpha < 1 and resolved_alpha(SlamConfig(), {"encoder": measured})[0] == alpha
+    assert resolved_alpha(SlamConfig(), {"encoder": other, "source": "segment"})[0] == FALLBACK_ALPHA
+    assert resolved_alpha(SlamConfig(), {"source": "oracle"})[0] == FALLBACK_ALPHA
+    assert gate_statistics({"name": "tiny_dino", "weights_sha256": "not these weights"}) is None
 
 
 def test_config_alpha_takes_a_number_or_auto(tmp_path):
@@ -26,3 +41,19 @@ def test_config_alpha_takes_a_number_or_auto(tmp_path):
     path.write_text("[slam]\nalpha = true\n")
     with pytest.raises(ConfigError, match="alpha"):
         load_config(path)
+
+
+def test_measurement_noise_is_given_measured_or_the_fallback():
+    from loss_slam_cli.slam.noise_model import FALLBACK_PIXEL_SIGMA, FALLBACK_RANGE_SIGMA, measurement_noise
+
+    measured = {"bearing_sigma_rad": 0.015, "range_sigma_m": 0.05, "range_sigma_quadratic": 0.002}
+    noise, source = measurement_noise("auto", "auto", 0.01, 250.0, measured)
+    assert (noise.bearing_sigma, noise.range_sigma, noise.range_sigma_quadratic) == (0.015, 0.05, 0.002)
+    assert source == "bearing measured, range measured"
+    noise, _ = measurement_noise(5.0, 0.1, 0.01, 250.0, measured)
+    assert (noise.bearing_sigma, noise.range_sigma, noise.range_sigma_quadratic) == (5.0 / 250.0, 0.1, 0.01)
+    noise, source = measurement_noise("auto", "auto", 0.01, 250.0, None)
+    assert noise.bearing_sigma == FALLBACK_PIXEL_SIGMA / 250.0 and noise.range_sigma == FALLBACK_RANGE_SIGMA
+    assert "fallback" in source
+    with pytest.raises(UsageError, match="pixel_sigma"):
+        measurement_noise("wide", "auto", 0.01, 250.0, None)
