@@ -94,7 +94,7 @@ def single_run(det_path: Path, gt_path: Path, variant: str, multiplier: float, s
     stamps = np.array([f.timestamp for f in dets.frames])
     odo = keyframe_odometry(OdometrySpec("noisy-gt", multiplier=multiplier, seed=seed), stamps, dataset_odometry=None,
                             groundtruth=gt, sigma_rotation=0, sigma_translation=0, noisy_gt_base_std=0.001, max_gap=1.0)
-    params = slam_params(cfg, focal_length(cfg, dets, None))
+    params = slam_params(cfg, focal_length(cfg, dets, None), dets.header)
     t0, c0 = time.perf_counter(), time.process_time()
     result = run_backend(dets.frames, odo, params, dets.latent_dim)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0

@@ -96,14 +96,17 @@ class SlamConfig:
     geometric_only: bool = False
     detections: str = ""  # "" = RUN/detections.jsonl (made by extract + segment if missing) | oracle | PATH
     # data association (not published by the authors; chosen in docs/slam.md)
-    alpha: float = 0.8  # cosine-similarity gate on latents
+    # cosine-similarity gate on latents; "auto" = from the encoder's measured latent statistics in the
+    # detections header (its false-match rate, docs/slam.md), 0.8 for the oracle's latents and unknown encoders
+    alpha: float | str = "auto"
     beta: float = 0.99  # chi-square (3 dof) probability of the Mahalanobis gate
     search_radius: float = 1.5  # m, candidate landmarks around the detection's predicted world point
-    # landmark measurement noise: bearing pixel_sigma / f (rad), range range_sigma + range_sigma_quadratic * r^2
-    pixel_sigma: float = 2.0  # px
+    # landmark measurement noise: bearing pixel_sigma / f (rad), range range_sigma + range_sigma_quadratic * r^2;
+    # "auto" = the spread measured for the detections' encoder, else 2 px and 0.02 m (docs/slam.md)
+    pixel_sigma: float | str = "auto"  # px
     focal_length: float = 0.0  # px; 0 = from the detections header, else the dataset's intrinsics
-    range_sigma: float = 0.02  # m
-    range_sigma_quadratic: float = 0.01  # 1/m
+    range_sigma: float | str = "auto"  # m
+    range_sigma_quadratic: float = 0.01  # 1/m (with a given range_sigma or the fallback)
     # odometry between consecutive keyframes (dataset / TUM-file sources; noisy-gt uses its own known std)
     odometry_sigma_translation: float = 0.01  # m per keyframe step
     odometry_sigma_rotation: float = 0.005  # rad per keyframe step
@@ -113,6 +116,16 @@ class SlamConfig:
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
     grid_refresh_every: int = 20  # keyframes between full refreshes of the landmark spatial index
+    # landmark lifecycle: tentative until confirm_observations detections (the first included) within
+    # confirm_window s of the first; unconfirmed ones leave the map (docs/slam.md); 1 = confirmed at once
+    confirm_observations: int = 2
+    confirm_window: float = 2.0  # s
+    # duplicate merging: pairs within search_radius rarely seen side by side, the latent gate (alpha)
+    # and a chi-square position gate on their joint marginal
+    merge: bool = True
+    merge_beta: float = 0.99  # chi-square (3 dof) probability of the position gate
+    merge_every: int = 5  # keyframes between duplicate checks
+    merge_max_co_observed: float = 0.5  # pairs seen side by side in more of their keyframes are two objects
     map_png: bool = True
 
 

@@ -76,7 +76,9 @@ def section_model(name: str, section_type: type) -> type[BaseModel]:
     definitions: dict[str, Any] = {}
     for f in dataclasses.fields(section_type):
         kind = hints[f.name]
-        if f.name in bounds:
+        if f.name in bounds and kind == (float | str):  # a number within bounds, or "auto" (from the encoder)
+            kind = Annotated[float, bounds[f.name]] | Literal["auto"]
+        elif f.name in bounds:
             kind = Annotated[kind, bounds[f.name]]
         if f.name in CHOICES.get(name, {}):
             kind = Literal[CHOICES[name][f.name]]  # type: ignore[valid-type]

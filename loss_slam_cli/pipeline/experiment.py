@@ -134,7 +134,7 @@ def run_cell(inputs: SweepInputs, unit: SweepUnit) -> SweepCell:
     backend = inputs.geometric_backend if variant == "geometric" else variant
     run_cfg = dataclasses.replace(cfg, backend=backend, geometric_only=variant == "geometric")
     detections = inputs.detections
-    result = run_backend(detections.frames, odometry, slam_params(run_cfg, inputs.focal_length), detections.latent_dim)
+    result = run_backend(detections.frames, odometry, slam_params(run_cfg, inputs.focal_length, detections.header), detections.latent_dim)
     seconds = time.perf_counter() - t0
     quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations)
     return SweepCell(

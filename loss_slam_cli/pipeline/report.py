@@ -13,7 +13,7 @@ from loss_slam_cli import __version__
 from loss_slam_cli.config import SlamConfig
 from loss_slam_cli.detections import DetectionsFile
 from loss_slam_cli.slam.backend import SlamParams, SlamResult
-from loss_slam_cli.slam.da_quality import association_quality
+from loss_slam_cli.slam.da_quality import association_quality, map_completeness
 from loss_slam_cli.keyframe_odometry import KeyframeOdometry
 
 
@@ -65,8 +65,12 @@ def build_report(
     detections: DetectionsFile,
     stages: dict[str, float],
     loop_seconds: float,
+    sources: dict[str, str] | None = None,
 ) -> dict[str, Any]:
-    quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations)
+    on_map = result.map_ids
+    quality = association_quality((o.landmark, o.gt_object_id) for o in result.observations if o.landmark in on_map)
+    if quality is not None:
+        quality["detections_off_map"] = sum(1 for o in result.observations if o.landmark not in on_map and o.gt_object_id is not None)
     return {
         "loss_slam_version": __version__,
         "dataset": str(dataset_path),
@@ -77,7 +81,9 @@ def build_report(
         "odometry_details": odometry.details,
         "detections": {"path": str(det_path), "source": det_source, "header_source": detections.header.get("source")},
         "config": dataclasses.asdict(cfg),
+        "latent_gate": {"alpha": params.gates.alpha, "source": (sources or {}).get("alpha", "")},
         "noise": {
+            "source": (sources or {}).get("noise", ""),
             "bearing_sigma_rad": params.noise.bearing_sigma,
             "range_sigma_m": f"{params.noise.range_sigma} + {params.noise.range_sigma_quadratic} * r^2",
             "odometry_sigma_rotation_rad": odometry.sigma_rotation,
@@ -93,8 +99,13 @@ def build_report(
         "stage_seconds": {k: round(v, 4) for k, v in stages.items()},
         "peak_rss_mb": round(peak_rss_mb(), 1),
         "landmarks": len(result.landmarks),
+        "lifecycle": result.lifecycle,
+        "merges": {"counts": result.merge_counts, "merged": result.merges},
         "factors": result.n_factors,
         "associations": result.association_counts(),
         "da_quality": quality,
+        "map_completeness": map_completeness(
+            ((o.landmark, o.gt_object_id) for o in result.observations), result.landmark_status, result.merges
+        ),
     }
 
