@@ -157,6 +157,13 @@ def read_detections(path: str | Path) -> DetectionsFile:
     return DetectionsFile(raw_header, frames)
 
 
+def as_written(frame: FrameDetections) -> FrameDetections:
+    """The frame as a reader of its detections file will see it (every value rounded as written), so a consumer
+    fed in memory (the streamed back end) computes exactly what one fed the file does."""
+    record = parse(FrameRecord, json.loads(json.dumps(frame.to_json())), "<detections in memory>", f"frame {frame.frame_index}")
+    return _frame(record)
+
+
 def _frame(record: FrameRecord) -> FrameDetections:
     objects = [
         Detection(

@@ -27,11 +27,13 @@ class StageProgress:
         done: int = 0,
         stream: TextIO | None = None,
         line_every: float = LINE_EVERY_SECONDS,
+        line_first: bool = False,
     ):
         self.label, self.total, self.unit, self.enabled = label, int(total), unit, enabled
         self.done, self.note = int(done), ""
         self._stream = stream
         self._line_every = line_every
+        self._line_first = line_first  # a line at the first step too (a stream's first result)
         self._bar = None
         self._task = None
         self._started = self._last_line = 0.0
@@ -66,7 +68,8 @@ class StageProgress:
             self._bar.update(self._task, completed=self.done, note=note)
             return
         now = time.perf_counter()
-        if now - self._last_line >= self._line_every:
+        first, self._line_first = self._line_first, False
+        if first or now - self._last_line >= self._line_every:
             self._last_line = now
             self._write_line(now)
 

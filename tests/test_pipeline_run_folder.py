@@ -167,3 +167,17 @@ def test_the_documented_live_example_runs(world):
     assert r.returncode == 0, r.stderr
     lines = r.stdout.strip().splitlines()
     assert len(lines) == 11 and lines[-1].startswith("10 keyframes") and "landmarks" in lines[-1]
+
+
+def test_the_streamed_front_and_back_end_give_the_batch_outputs(world, tmp_path, capsys):
+    opts = ("--encoder", "classic", "--odometry", "noisy-gt:2", "--no-progress")
+    code, _, err = run_cli(capsys, "slam", world, "--run", tmp_path / "batch", "--batch", *opts)
+    assert code == 0, err
+    code, _, err = run_cli(capsys, "slam", world, "--run", tmp_path / "stream", "--stream", *opts)
+    assert code == 0, err
+    batch, stream = outputs(tmp_path / "batch"), outputs(tmp_path / "stream")
+    assert batch == stream
+    report = json.loads((tmp_path / "stream" / "report.json").read_text())
+    assert report["complete"] is True and "streamed" in report["detections"]["source"]
+    code, _, err = run_cli(capsys, "slam", world, "--run", tmp_path / "stream", "--stream", *opts)  # resumes: all cached
+    assert code == 0, err and outputs(tmp_path / "stream") == batch

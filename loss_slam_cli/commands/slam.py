@@ -40,6 +40,7 @@ def register(app: typer.Typer) -> None:
         download: Optional[bool] = typer.Option(None, "--download", help="Fetch the official DINO weights if none are local.", rich_help_panel=_FRONT),
         preset: Optional[str] = typer.Option(None, "--preset", help="Front-end preset of extract and segment: paper | fast. \\[default: paper]", rich_help_panel=_FRONT),
         every: Optional[int] = typer.Option(None, "--every", help="Every N-th frame is a keyframe. \\[default: 0 = 5 Hz keyframes]", rich_help_panel=_FRONT),
+        stream: bool = typer.Option(True, "--stream/--batch", help="Overlap the front end's stages and the back end, keyframe by keyframe (the same outputs; --batch runs them one after another).", rich_help_panel=_FRONT),
         overwrite: bool = overwrite_option(),
         seed: Optional[int] = typer.Option(None, "--seed", help="Seed of noisy-gt odometry when the spec has none. \\[default: 0]", rich_help_panel=_RUN),
         map_png: Optional[bool] = typer.Option(None, "--map-png/--no-map-png", help="Write RUN/map.png. \\[default: yes]", rich_help_panel=_RUN),
@@ -82,7 +83,7 @@ def register(app: typer.Typer) -> None:
         with settled_run(ctx, dataset_path, run, flags, overwrite) as (layout, path, cfg):
             stages = ["slam"] if cfg.slam.detections else ["extract", "segment", "slam"]
             outcome = run_slam(
-                path, layout.root, cfg, progress=progress, overwrite=overwrite,
+                path, layout.root, cfg, progress=progress, overwrite=overwrite, stream=stream,
                 on_ready=lambda fmt: record_inputs(layout, path, fmt, cfg, stages),
             )
             if rerun is not None:

@@ -33,7 +33,8 @@ def run_extract_stage(
     return extract_frames(sequence, layout.root, encoder, resolved, overwrite=overwrite, progress=progress)
 
 
-def run_segment_stage(layout: RunLayout, sequence, cfg: Config, progress: bool = True, overlays: Path | None = None, out: Path | None = None):
+def run_segment_stage(layout: RunLayout, sequence, cfg: Config, progress: bool = True, overlays: Path | None = None,
+                      out: Path | None = None, hooks=None):
     """Detections of every keyframe in the feature store (or of an external detector's file); returns
     segment.run.SegmentReport."""
     from loss_slam_cli.plausibility import check_same_dataset
@@ -46,7 +47,7 @@ def run_segment_stage(layout: RunLayout, sequence, cfg: Config, progress: bool =
                            manifest.get("timestamps"), store.root / "manifest.json")
     return segment_run(
         layout.root, sequence.path, cfg.dataset, cfg.segment, overlays_dir=overlays,
-        progress=progress, out=out, sequence=sequence,
+        progress=progress, out=out, sequence=sequence, hooks=hooks,
     )
 
 

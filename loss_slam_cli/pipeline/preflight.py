@@ -37,3 +37,13 @@ def check_intrinsics(sequence, dataset_name: str) -> None:
     if sequence.K is None:  # readers raise their own, more precise error where they can
         raise UsageError(f"{dataset_name}: no camera intrinsics: pass --intrinsics fx,fy,cx,cy ([dataset] intrinsics)")
     check_fits(sequence.K, sequence.image_size, dataset_name)
+
+
+MIN_KEYFRAMES = 3  # fewer give no SE(3) alignment and no map worth the name
+
+
+def check_keyframes(odometry, source: str | Path) -> None:
+    """Enough keyframes have odometry for a run."""
+    usable = int(odometry.valid.sum())
+    if usable < MIN_KEYFRAMES:
+        raise InputError(source, f"only {usable} keyframes with odometry: slam needs at least {MIN_KEYFRAMES}")

@@ -37,7 +37,6 @@ from loss_slam_cli.odometry.keyframes import parse_odometry_spec
 from loss_slam_cli.trajectory import Trajectory
 
 ORACLE_FILE = "detections_oracle.jsonl"
-MIN_KEYFRAMES = 3  # fewer give no SE(3) alignment and no map worth the name
 
 
 @dataclass
@@ -63,9 +62,13 @@ def slam_params(cfg: SlamConfig, focal_length: float) -> SlamParams:
 
 def focal_length(cfg: SlamConfig, detections: DetectionsFile, K: np.ndarray | None) -> float:
     """[slam] focal_length if set, else the detections header's intrinsics, else the dataset's K."""
+    return focal_from_header(cfg, detections.header, K)
+
+
+def focal_from_header(cfg: SlamConfig, header: dict[str, Any], K: np.ndarray | None) -> float:
     if cfg.focal_length > 0:
         return float(cfg.focal_length)
-    intr = detections.header.get("intrinsics")
+    intr = header.get("intrinsics")
     if intr:
         return float(np.mean(intr[:2]))
     if K is not None:
@@ -161,34 +164,90 @@ def run_slam(
     on_keyframe: Callable[[KeyframeEstimate], None] | None = None,
     overwrite: bool = False,
     on_ready: Callable[[str], None] | None = None,
+    stream: bool = True,
 ) -> SlamRun:
-    """Everything `loss-slam slam` does; `on_keyframe` sees each keyframe's estimate as it is made."""
+    """Everything `loss-slam slam` does; `on_keyframe` sees each keyframe's estimate as it is made. With the
+    front end to run and `stream`, its stages and the back end overlap (stream.py); the outputs are the same."""
     dataset_path, layout = Path(dataset_path), RunLayout(Path(run_dir))
+    if stream and not cfg.slam.detections and not _hand_made_detections(layout):
+        return _run_streamed(dataset_path, layout, cfg, progress, on_keyframe, overwrite, on_ready)
     prep = prepare_run(dataset_path, layout, cfg, progress, overwrite=overwrite, on_ready=on_ready)
-    detections, odometry, groundtruth = prep.detections, prep.odometry, prep.groundtruth
     params = slam_params(cfg.slam, prep.focal_length)
-    usable = int(odometry.valid.sum())
-    if usable < MIN_KEYFRAMES:
-        raise InputError(prep.detections_path, f"only {usable} keyframes with odometry: slam needs at least {MIN_KEYFRAMES}")
+    preflight.check_keyframes(prep.odometry, prep.detections_path)
     t2 = time.perf_counter()
-    result = _back_end(detections, odometry, params, progress, on_keyframe)
-    t3 = time.perf_counter()
+    result = _back_end(prep.detections, prep.odometry, params, progress, on_keyframe)
     stages = dict(prep.seconds, **{f"loop.{k}": v for k, v in result.stage_seconds.items()})
+    finished = FinishedRun(prep.detections, prep.detections_path, prep.detections_source, prep.groundtruth,
+                           prep.odometry, params, result, stages, time.perf_counter() - t2)
+    return _write_run(dataset_path, layout, cfg, finished, prep.dataset_format)
+
+
+def _hand_made_detections(layout: RunLayout) -> bool:
+    """RUN/detections.jsonl without a feature store: put there by hand (or another tool), used as it is."""
+    from loss_slam_cli.feature_store import FeatureStore
+
+    return layout.detections.is_file() and not FeatureStore(layout.root).exists()
+
+
+@dataclass
+class FinishedRun:
+    detections: DetectionsFile
+    detections_path: Path
+    detections_source: str
+    groundtruth: Trajectory | None
+    odometry: KeyframeOdometry
+    params: SlamParams
+    result: SlamResult
+    stages: dict[str, float]
+    loop_seconds: float
+
+
+def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: bool,
+                  on_keyframe: Callable[[KeyframeEstimate], None] | None, overwrite: bool,
+                  on_ready: Callable[[str], None] | None) -> SlamRun:
+    from loss_slam_cli.pipeline.checked_sequence import open_checked
+    from loss_slam_cli.pipeline.stream import stream_front_and_back_end
+
+    t0 = time.perf_counter()
+    check_back_end_options(cfg.slam)
+    preflight.check_writable(layout.root)
+    with open_checked(dataset_path, cfg.dataset) as sequence:
+        preflight.check_odometry(cfg, sequence, str(dataset_path))
+        preflight.check_intrinsics(sequence, str(dataset_path))
+        dataset_format = str(getattr(sequence, "format", "") or cfg.dataset.format)
+        if on_ready is not None:
+            on_ready(dataset_format)
+        groundtruth, K = sequence.groundtruth, sequence.K
+
+        def params_for(manifest: dict[str, Any]) -> SlamParams:
+            return slam_params(cfg.slam, focal_from_header(cfg.slam, {"encoder": manifest.get("encoder")}, K))
+
+        det_path, detections, odometry, result, seconds = stream_front_and_back_end(
+            layout, sequence, cfg, params_for, progress, on_keyframe, overwrite)
+    stages = {"front_end_and_back_end_streamed": time.perf_counter() - t0, **{f"loop.{k}": v for k, v in result.stage_seconds.items()}}
+    finished = FinishedRun(detections, det_path, "front end (RUN/detections.jsonl), streamed", groundtruth, odometry,
+                           params_for({"encoder": detections.header.get("encoder")}), result, stages, seconds["stream"])
+    return _write_run(dataset_path, layout, cfg, finished, dataset_format)
+
+
+def _write_run(dataset_path: Path, layout: RunLayout, cfg: Config, run: FinishedRun, dataset_format: str) -> SlamRun:
+    """The report (APE against ground truth where there is one) and every output, as one transaction."""
+    result, params, odometry = run.result, run.params, run.odometry
     report = build_report(
-        result, odometry, cfg.slam, params, dataset_path, layout.root, prep.detections_path, prep.detections_source,
-        detections, stages, t3 - t2,
+        result, odometry, cfg.slam, params, dataset_path, layout.root, run.detections_path, run.detections_source,
+        run.detections, run.stages, run.loop_seconds,
     )
-    if groundtruth is not None:
+    if run.groundtruth is not None:
         report["ape_vs_groundtruth"] = {
-            "estimate": ape_summary(groundtruth, result.trajectory, cfg.eval.t_max_diff),
-            "odometry": ape_summary(groundtruth, result.odometry, cfg.eval.t_max_diff),
+            "estimate": ape_summary(run.groundtruth, result.trajectory, cfg.eval.t_max_diff),
+            "odometry": ape_summary(run.groundtruth, result.odometry, cfg.eval.t_max_diff),
         }
     header = (
         f"loss-slam {__version__} slam: backend {params.backend}{' geometric-only' if params.gates.geometric_only else ''}, "
-        f"odometry {odometry.label}, detections {prep.detections_path}\nT_world_cam of the camera optical frame, t tx ty tz qx qy qz qw"
+        f"odometry {odometry.label}, detections {run.detections_path}\nT_world_cam of the camera optical frame, t tx ty tz qx qy qz qw"
     )
-    paths = write_outputs(layout, result, detections.latent_dim, header, report, groundtruth, cfg.slam.map_png)
-    return SlamRun(result, report, paths, prep.dataset_format)
+    paths = write_outputs(layout, result, run.detections.latent_dim, header, report, run.groundtruth, cfg.slam.map_png)
+    return SlamRun(result, report, paths, dataset_format)
 
 
 def _odometry(cfg: Config, sequence, detections: DetectionsFile, dataset_name: str) -> KeyframeOdometry:

@@ -65,6 +65,14 @@ class FrameSource(Protocol):
     def timestamps(self) -> np.ndarray: ...
 
 
+@dataclass(frozen=True)
+class FrameHooks:
+    """Called around each frame, in order: `before(index)` (e.g. wait for its features), `after(detections)`."""
+
+    before: Callable[[int], None]
+    after: Callable[[FrameDetections], None]
+
+
 @dataclass
 class SegmentReport:
     path: Path
@@ -105,8 +113,10 @@ def segment_run(
     progress: bool = True,
     out: str | Path | None = None,
     sequence: FrameSource | None = None,
+    hooks: FrameHooks | None = None,
 ) -> SegmentReport:
-    """`run_segment` with its statistics. `sequence` replaces opening the dataset (tests, callers that hold it)."""
+    """`run_segment` with its statistics. `sequence` replaces opening the dataset (tests, callers that hold it);
+    `hooks` let a caller stream: wait for a frame's features before it is segmented, take its detections after."""
     run_dir = Path(run_dir)
     cfg = apply_preset(segment_cfg or SegmentConfig())
     dataset_cfg = dataset_cfg or DatasetConfig()
@@ -126,7 +136,7 @@ def segment_run(
     overlays = None if overlays_dir is None else Path(overlays_dir)
     if closed:
         return _closed_set(run_dir, manifest, external, sequence, dataset_id, cfg, overlays, progress, out)
-    return _open_set(run_dir, store, manifest, sequence, dataset_id, cfg, overlays, progress, out)
+    return _open_set(run_dir, store, manifest, sequence, dataset_id, cfg, overlays, progress, out, hooks)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -189,12 +199,15 @@ def _segment_frames(
     key_of: Callable[[int], str],
     outputs_of: Callable[[int], list[Path]],
     compute: Callable[[int], tuple[FrameDetections, dict[str, Any]]],
+    hooks: FrameHooks | None = None,
 ) -> list[FrameDetections]:
     """Each frame from the cache when its key matches and its extra outputs exist, else computed and cached.
     `compute` returns the frame's detections and a summary whose "seconds" is its segmentation time."""
     results: dict[int, FrameDetections] = {}
     with StageProgress(label, total=len(indices), unit="keyframes", enabled=progress) as bar:
         for index in indices:
+            if hooks is not None:
+                hooks.before(index)
             key = key_of(index)
             cached = cache.load(index, key)
             if cached is not None and all(p.is_file() for p in outputs_of(index)):
@@ -208,6 +221,8 @@ def _segment_frames(
             report.dropped_small += int(summary.get("dropped_small", 0))
             report.dropped_border += int(summary.get("dropped_border", 0))
             results[index] = fd
+            if hooks is not None:
+                hooks.after(fd)
             bar.advance(1, note=f"{len(fd.objects)} objects")
     frames = [results[i] for i in indices]
     report.frames = len(frames)
@@ -242,6 +257,7 @@ def _check_stamp(store_path: Path, feature_stamp: float, frame: Frame, index: in
 def _open_set(
     run_dir: Path, store: FeatureStore, manifest: dict[str, Any] | None, sequence: FrameSource,
     dataset_id: dict[str, str], cfg: SegmentConfig, overlays: Path | None, progress: bool, out,
+    hooks: FrameHooks | None = None,
 ) -> SegmentReport:
     from loss_slam_cli.segment.open_set import segment_frame
     from loss_slam_cli.segment.overlays import open_set_overlay, write_png
@@ -285,7 +301,7 @@ def _open_set(
         return fd, {**debug.summary(), "seconds": round(seconds, 6)}
 
     cache = _FrameCache(run_dir / "segments" / "open-set")
-    frames = _segment_frames(report, indices, "segment", progress, cache, key_of, outputs_of, compute)
+    frames = _segment_frames(report, indices, "segment", progress, cache, key_of, outputs_of, compute, hooks)
     latent_dim = next((len(o.latent) for f in frames for o in f.objects), 0)
     if latent_dim == 0:
         latent_dim = int(store.read(indices[0]).descriptors.shape[-1])

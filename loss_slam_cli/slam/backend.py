@@ -255,6 +255,12 @@ class Backend:
         self._observations.extend(decisions)
         return decisions
 
+    def current_trajectory(self) -> Trajectory:
+        """The keyframe poses as estimated now (cheap: no marginals), for snapshots while the run goes on."""
+        estimate = self._graph.estimate()
+        poses = np.stack([estimate.atPose3(pose_key(i)).matrix() for i in range(len(self._stamps))])
+        return Trajectory.from_poses(np.array(self._stamps), poses)
+
     def finish(self) -> SlamResult:
         """The final estimate of every keyframe and landmark (the back end may be fed further afterwards)."""
         if not self._stamps:

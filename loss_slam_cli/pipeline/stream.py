@@ -1,0 +1,196 @@
+"""Streaming slam: keyframes flow read -> encode -> segment -> back end, the stages overlapped.
+
+A worker thread reads each keyframe batch and encodes it (torch releases the GIL while it computes) into the
+feature store; this thread segments each keyframe as soon as its features are written and feeds it to the
+incremental back end, so the first estimate comes after the first keyframe, not after the whole front end,
+and the time per keyframe approaches the slowest stage instead of the sum. The worker runs at most a few
+frames ahead (memory stays flat). Only the worker touches the dataset reader.
+
+Every stage keeps its own files and caches (RUN/features, RUN/segments, detections.jsonl), so the outputs are
+the batch run's, byte for byte, and an interrupted run resumes like a batch one. trajectory.tum is written as a
+snapshot every `snapshot_every` keyframes (report.json, written last, is what says a run is finished).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from loss_slam_cli.config import Config
+from loss_slam_cli.detections import DetectionsFile, FrameDetections, as_written, read_detections
+from loss_slam_cli.errors import InputError
+from loss_slam_cli.feature_store import FeatureStore
+from loss_slam_cli.frame import Frame
+from loss_slam_cli.pipeline import preflight
+from loss_slam_cli.pipeline.backend_loop import odometry_noise
+from loss_slam_cli.pipeline.front_end import run_segment_stage
+from loss_slam_cli.pipeline.layout import RunLayout
+from loss_slam_cli.progress import StageProgress
+from loss_slam_cli.slam.backend import Backend, KeyframeEstimate, SlamResult
+from loss_slam_cli.trajectory import write_tum
+
+AHEAD = 4  # frames the worker may hold beyond the batch being segmented
+SNAPSHOT_EVERY = 25  # keyframes between trajectory.tum snapshots
+
+
+class _Stopped(Exception):
+    """The consumer gave up: the worker leaves quietly."""
+
+
+class FrameHandoff:
+    """Keyframes read (and their features written) by the worker, taken by segmentation in order."""
+
+    def __init__(self, sequence: Any, ahead: int):
+        self._sequence = sequence
+        self._ahead = ahead
+        self._frames: dict[int, Frame] = {}
+        self._ready: set[int] = set()
+        self._cv = threading.Condition()
+        self._error: BaseException | None = None
+        self._stopped = False
+
+    # the worker's side
+    def put(self, index: int, frame: Frame, batch_size: int) -> None:
+        with self._cv:
+            while len(self._frames) >= self._ahead + batch_size and not self._stopped:
+                self._cv.wait()
+            if self._stopped:
+                raise _Stopped
+            self._frames[index] = frame
+            self._ready.add(index)
+            self._cv.notify_all()
+
+    def fail(self, exc: BaseException) -> None:
+        with self._cv:
+            self._error = exc
+            self._cv.notify_all()
+
+    # segmentation's side
+    def wait_for(self, index: int) -> None:
+        with self._cv:
+            while index not in self._ready and self._error is None:
+                self._cv.wait()
+            if self._error is not None:
+                raise self._error
+
+    def release(self, index: int) -> None:
+        with self._cv:
+            self._frames.pop(index, None)
+            self._cv.notify_all()
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stopped = True
+            self._cv.notify_all()
+
+    def __len__(self) -> int:
+        return len(self._sequence)
+
+    def __getitem__(self, index: int) -> Frame:
+        self.wait_for(index)
+        return self._frames[index]
+
+    def __getattr__(self, name: str) -> Any:  # path, format, timestamps, K, ...: the sequence's own
+        return getattr(self._sequence, name)
+
+
+def _encode_all(plan: Any, encoder: Any, sequence: Any, handoff: FrameHandoff) -> None:
+    """The worker: every keyframe batch read, encoded where not done yet, handed over."""
+    from loss_slam_cli.encoder.extract import encode_images
+
+    try:
+        for start in range(0, len(plan.frames), plan.batch_size):
+            batch = plan.frames[start : start + plan.batch_size]
+            loaded = [sequence[i] for i in batch]  # the whole batch, so every frame is computed in its usual company
+            if any(i not in plan.done for i in batch):
+                plan.write_batch(batch, encode_images(encoder, [f.rgb for f in loaded]))
+            for i, frame in zip(batch, loaded):
+                handoff.put(i, frame, plan.batch_size)
+    except _Stopped:
+        return
+    except BaseException as exc:  # handed to the consumer, which raises it in the main thread
+        handoff.fail(exc)
+
+
+class StreamedBackEnd:
+    """The back end fed each keyframe as segmentation finishes it (segment.run.FrameHooks)."""
+
+    def __init__(self, layout: RunLayout, keyframes: list[int], odometry: Any, params: Any, max_depth: float,
+                 handoff: FrameHandoff, bar: StageProgress, on_keyframe: Callable[[KeyframeEstimate], None] | None,
+                 snapshot_every: int = SNAPSHOT_EVERY):
+        self.layout, self.odometry, self.params, self.max_depth = layout, odometry, params, max_depth
+        self.position = {index: k for k, index in enumerate(keyframes)}
+        self.handoff, self.bar, self.on_keyframe, self.snapshot_every = handoff, bar, on_keyframe, snapshot_every
+        self.backend: Backend | None = None
+        self.skipped: list[int] = []
+
+    def before(self, index: int) -> None:
+        self.handoff.wait_for(index)
+        if self.backend is None:  # the latents are cluster centroids of the descriptors: the same size
+            latent_dim = int(FeatureStore(self.layout.root).read(index).descriptors.shape[-1])
+            self.backend = Backend(self.params, latent_dim, odometry_noise(self.odometry))
+
+    def after(self, frame: FrameDetections) -> None:
+        self.handoff.release(frame.frame_index)
+        k = self.position[frame.frame_index]
+        if not self.odometry.valid[k]:
+            self.skipped.append(k)
+            self.bar.advance(1)
+            return
+        objects = [d for d in as_written(frame).objects if d.range <= self.max_depth]  # what the batch run reads
+        estimate = self.backend.add_keyframe(frame.timestamp, self.odometry.poses[k], objects, frame.frame_index)
+        if self.on_keyframe is not None:
+            self.on_keyframe(estimate)
+        x, y, z = estimate.pose[:3, 3]
+        self.bar.advance(1, note=f"t={frame.timestamp:.2f} at ({x:+.2f}, {y:+.2f}, {z:+.2f}), {estimate.landmarks} landmarks")
+        if self.snapshot_every > 0 and len(self.backend) % self.snapshot_every == 0:
+            write_tum(self.layout.trajectory, self.backend.current_trajectory(),
+                      header="loss-slam slam: snapshot of a run in progress (report.json is written when it ends)")
+
+    def finish(self) -> SlamResult:
+        if self.backend is None or not len(self.backend):
+            raise InputError(self.layout.root, "no keyframe reached the back end")
+        result = self.backend.finish()
+        result.skipped_keyframes = self.skipped
+        return result
+
+
+def stream_front_and_back_end(
+    layout: RunLayout, sequence: Any, cfg: Config, params_for: Callable[[dict], Any], progress: bool,
+    on_keyframe: Callable[[KeyframeEstimate], None] | None, overwrite: bool,
+) -> tuple[Path, DetectionsFile, Any, SlamResult, dict[str, float]]:
+    """Extract, segment and the back end over an open sequence, overlapped. `params_for(feature_manifest)` gives
+    the back end's parameters. Returns the detections file, its contents, the odometry, the result, timings."""
+    from loss_slam_cli.encoder.extract import encoder_info, plan_extraction
+    from loss_slam_cli.encoder.registry import build_encoder, resolve_config
+    from loss_slam_cli.odometry import resolve_keyframe_odometry
+    from loss_slam_cli.segment.run import FrameHooks
+
+    t0 = time.perf_counter()
+    resolved = resolve_config(cfg.extract)
+    encoder = build_encoder(cfg.extract)
+    plan = plan_extraction(sequence, layout.root, encoder_info(encoder), resolved, overwrite)
+    odometry = resolve_keyframe_odometry(sequence, np.asarray(plan.manifest["timestamps"], dtype=float), cfg.dataset, cfg.slam)
+    preflight.check_keyframes(odometry, sequence.path)
+    params = params_for(plan.manifest)
+    handoff = FrameHandoff(sequence, AHEAD)
+    worker = threading.Thread(target=_encode_all, args=(plan, encoder, sequence, handoff), name="loss-slam-encode", daemon=True)
+    label = f"slam {params.backend.upper()}{' geometric-only' if params.gates.geometric_only else ''} (streaming)"
+    with StageProgress(label, total=len(plan.frames), unit="keyframes", enabled=progress, line_first=True) as bar:
+        back_end = StreamedBackEnd(layout, plan.frames, odometry, params, cfg.dataset.max_depth, handoff, bar, on_keyframe)
+        worker.start()
+        try:
+            report = run_segment_stage(layout, handoff, cfg, progress=False, hooks=FrameHooks(back_end.before, back_end.after))
+        finally:
+            handoff.stop()
+            worker.join()
+    plan.finish(time.perf_counter() - t0)
+    result = back_end.finish()
+    detections = read_detections(report.path)
+    for f in detections.frames:  # beyond --max-depth is no reading, as for the batch run
+        f.objects[:] = [d for d in f.objects if d.range <= cfg.dataset.max_depth]
+    return report.path, detections, odometry, result, {"stream": time.perf_counter() - t0}
