@@ -369,6 +369,12 @@ class Backend:
         ids = [g for g in ids if g is not None]
         return max(sorted(set(ids)), key=ids.count) if ids else None
 
+    def current_trajectory(self) -> Trajectory:
+        """The keyframe poses as estimated now (cheap: no marginals), for snapshots while the run goes on."""
+        estimate = self._graph.estimate()
+        poses = np.stack([estimate.atPose3(pose_key(i)).matrix() for i in range(len(self._stamps))])
+        return Trajectory.from_poses(np.array(self._stamps), poses)
+
     def finish(self) -> SlamResult:
         """The final estimate of every keyframe and landmark (the back end may be fed further afterwards)."""
         if not self._stamps:
