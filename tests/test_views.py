@@ -98,7 +98,8 @@ def test_rrd_reads_back_with_rerun_and_holds_the_run(run, tmp_path, capsys):
         expected = np.sqrt(CHI2_3D_95 * np.clip(np.linalg.eigvalsh(np.array(by_id[cid]["covariance"])), 0, None))
         assert np.allclose(sorted(half), sorted(expected), rtol=1e-5, atol=1e-7)
     lines = [strip for r in rows["/world/associations"] for strip in (r["LineStrips3D:strips"] or [])]
-    assert len(lines) == n_detections  # every oracle detection is associated (DA precision 1 on this world)
+    # every oracle detection is drawn to its landmark, except those of landmarks that never confirmed (not on the map)
+    assert len(lines) == n_detections - report["da_quality"]["detections_off_map"]
     positions = np.array([lm["position"] for lm in landmarks])
     for strip in lines:  # each line ends on a landmark
         assert np.min(np.linalg.norm(positions - np.array(strip[1]), axis=1)) < 1e-5
