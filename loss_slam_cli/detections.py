@@ -157,6 +157,11 @@ def read_detections(path: str | Path) -> DetectionsFile:
     return DetectionsFile(raw_header, frames)
 
 
+def within_range(objects: Iterable[Detection], max_depth: float) -> list[Detection]:
+    """The detections no farther than `max_depth` (beyond it depth is no reading: never a landmark)."""
+    return [d for d in objects if d.range <= max_depth]
+
+
 def as_written(frame: FrameDetections) -> FrameDetections:
     """The frame as a reader of its detections file will see it (every value rounded as written), so a consumer
     fed in memory (the streamed back end) computes exactly what one fed the file does."""

@@ -68,7 +68,6 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
 
         from loss_slam_cli.pipeline.checked_sequence import open_checked
-        from loss_slam_cli.pipeline import preflight
         from loss_slam_cli.pipeline.front_end import run_extract_stage
         from loss_slam_cli.pipeline.run_inputs import record_inputs
 
@@ -84,7 +83,6 @@ def register(app: typer.Typer) -> None:
 
             require_ray()
         with settled_run(ctx, dataset_path, run if run is not None else out, flags, overwrite) as (layout, path, cfg):
-            preflight.check_writable(layout.root)
             with open_checked(path, cfg.dataset) as sequence:  # first: a bad path fails before weights are read
                 result = run_extract_stage(
                     layout, sequence, cfg, overwrite=overwrite, progress=progress,

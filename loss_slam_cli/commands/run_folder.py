@@ -5,11 +5,11 @@ from __future__ import annotations
 
 from pathlib import Path
 from contextlib import contextmanager
-from typing import Any, Iterator
+from typing import Any
 
 import typer
 
-from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.errors import UsageError
 
 RUN_PANEL = "Run"
 RUN_HELP = "Run folder: features, detections, outputs and the record of the run's inputs. \\[default: runs/<dataset name>]"
@@ -30,8 +30,9 @@ def overwrite_option() -> Any:
 
 @contextmanager
 def settled_run(ctx: typer.Context, dataset_path: Path | None, run: Path | None, flags: dict[str, dict[str, Any]], overwrite: bool):
-    """(RunLayout, dataset path, Config) for a stage command, with the run folder locked for this one writer:
-    the run's record, the --config file and the flags settled (pipeline/run_inputs.py)."""
+    """(RunLayout, dataset path, Config) for a stage command, with the run folder checked writable and locked for
+    this one writer: the run's record, the --config file and the flags settled (pipeline/run_inputs.py)."""
+    from loss_slam_cli.pipeline import preflight
     from loss_slam_cli.pipeline.layout import RunLayout, default_run
     from loss_slam_cli.pipeline.run_inputs import settle_inputs
     from loss_slam_cli.run_lock import RunLock
@@ -41,8 +42,7 @@ def settled_run(ctx: typer.Context, dataset_path: Path | None, run: Path | None,
             raise UsageError("Missing argument DATASET: give the DATASET, or --run RUN for a run folder that records it")
         run = default_run(dataset_path)
     layout = RunLayout(run)
-    if layout.root.exists() and not layout.root.is_dir():
-        raise InputError(layout.root, "the run folder is a file")
+    preflight.check_writable(layout.root)
     with RunLock(layout.root):
         flags = dict(flags, dataset=ctx.meta.get("dataset_flags", {}))
         path, cfg = settle_inputs(layout, dataset_path, ctx.obj, flags, overwrite)

@@ -142,7 +142,6 @@ def register(app: typer.Typer) -> None:
             raise InputError(detections, "no such detections file (--detections)")
         with settled_run(ctx, dataset_path, run, flags, overwrite) as (layout, path, run_cfg):
             cfg = apply_preset(run_cfg.segment)
-            preflight.check_writable(layout.root)
             with open_checked(path, run_cfg.dataset) as sequence:
                 preflight.check_intrinsics(sequence, str(path))
                 record_inputs(layout, path, sequence.format, run_cfg, ["segment"])

@@ -12,6 +12,12 @@ from loss_slam_cli.slam.backend import Backend, KeyframeEstimate, OdometryNoise,
 from loss_slam_cli.keyframe_odometry import KeyframeOdometry
 
 
+def backend_label(params: SlamParams, upper: bool = False) -> str:
+    """"em", "ml geometric-only" ("EM", "ML geometric-only" for progress): how outputs name the back end."""
+    name = params.backend.upper() if upper else params.backend
+    return f"{name}{' geometric-only' if params.gates.geometric_only else ''}"
+
+
 def odometry_noise(odometry: KeyframeOdometry) -> OdometryNoise:
     """The source's per-keyframe sigmas; the nominal keyframe period is the median step of the valid stamps."""
     valid = odometry.timestamps[odometry.valid]

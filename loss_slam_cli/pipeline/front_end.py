@@ -51,10 +51,15 @@ def run_segment_stage(layout: RunLayout, sequence, cfg: Config, progress: bool =
     )
 
 
+def hand_made_detections(layout: RunLayout) -> bool:
+    """RUN/detections.jsonl without a feature store: put there by hand (or by another tool), used as it is."""
+    return layout.detections.is_file() and not FeatureStore(layout.root).exists()
+
+
 def run_front_end(layout: RunLayout, sequence, cfg: Config, progress: bool = True, overwrite: bool = False) -> Path:
     """RUN/detections.jsonl, made by extract + segment where missing. A detections file in RUN without a feature
     store (put there by hand, or by another tool) is used as it is."""
-    if layout.detections.is_file() and not FeatureStore(layout.root).exists():
+    if hand_made_detections(layout):
         return layout.detections
     run_extract_stage(layout, sequence, cfg, overwrite=overwrite, progress=progress)
     return run_segment_stage(layout, sequence, cfg, progress=progress).path

@@ -23,7 +23,7 @@ def check_writable(root: Path) -> None:
         raise InputError(root, f"cannot write the run folder ({exc.strerror or exc})") from None
 
 
-def check_odometry(cfg: Config, sequence, dataset_name: str) -> str:
+def check_odometry(cfg: Config, sequence) -> str:
     """The odometry the options ask for (or the automatic choice) exists in this dataset; returns its label."""
     from loss_slam_cli.odometry import check_odometry_available
 

@@ -10,20 +10,21 @@ Detections (`--detections`):
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from loss_slam_cli import __version__
 from loss_slam_cli.config import Config, SlamConfig
-from loss_slam_cli.detections import DetectionsFile, read_detections
+from loss_slam_cli.detections import DetectionsFile, read_detections, within_range
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.pipeline import preflight
 from loss_slam_cli.pipeline.accuracy import ape_summary
-from loss_slam_cli.pipeline.backend_loop import run_backend
-from loss_slam_cli.pipeline.front_end import run_front_end
+from loss_slam_cli.pipeline.backend_loop import backend_label, run_backend
+from loss_slam_cli.pipeline.front_end import hand_made_detections, run_front_end
 from loss_slam_cli.pipeline.layout import RunLayout
 from loss_slam_cli.pipeline.outputs import write_outputs
 from loss_slam_cli.pipeline.report import build_report
@@ -138,6 +139,30 @@ class PreparedRun:
     seconds: dict[str, float]
 
 
+@contextmanager
+def _checked_dataset(
+    dataset_path: Path, layout: RunLayout, cfg: Config, front_end: bool, on_ready: Callable[[str], None] | None,
+    with_odometry: bool = True, require_groundtruth: str = "",
+) -> Iterator[tuple[Any, str]]:
+    """The dataset opened once, and everything checked that can be before the long work; yields the open sequence
+    and its reader's name (after `on_ready(name)`)."""
+    from loss_slam_cli.pipeline.checked_sequence import open_checked
+
+    check_back_end_options(cfg.slam)
+    preflight.check_writable(layout.root)
+    with open_checked(dataset_path, cfg.dataset) as sequence:
+        if with_odometry:
+            preflight.check_odometry(cfg, sequence)
+        if require_groundtruth and sequence.groundtruth is None:
+            raise InputError(dataset_path, f"no ground truth: {require_groundtruth}")
+        if front_end:
+            preflight.check_intrinsics(sequence, str(dataset_path))
+        dataset_format = str(getattr(sequence, "format", "") or cfg.dataset.format)
+        if on_ready is not None:
+            on_ready(dataset_format)
+        yield sequence, dataset_format
+
+
 def prepare_run(
     dataset_path: Path, layout: RunLayout, cfg: Config, progress: bool = True, with_odometry: bool = True,
     overwrite: bool = False, on_ready: Callable[[str], None] | None = None, require_groundtruth: str = "",
@@ -145,22 +170,11 @@ def prepare_run(
     """Open the dataset once, check what can be checked, run the front end where needed, read the detections
     and the odometry at their stamps. `on_ready(dataset_format)` runs after the checks, before any long work;
     `require_groundtruth` names what needs ground truth, if anything does."""
-    from loss_slam_cli.pipeline.checked_sequence import open_checked
-
     t0 = time.perf_counter()
-    check_back_end_options(cfg.slam)
     given = given_detections(dataset_path, cfg.slam.detections)
-    preflight.check_writable(layout.root)
-    with open_checked(dataset_path, cfg.dataset) as sequence:
-        if with_odometry:
-            preflight.check_odometry(cfg, sequence, str(dataset_path))
-        if require_groundtruth and sequence.groundtruth is None:
-            raise InputError(dataset_path, f"no ground truth: {require_groundtruth}")
-        if given is None:
-            preflight.check_intrinsics(sequence, str(dataset_path))
-        dataset_format = str(getattr(sequence, "format", "") or cfg.dataset.format)
-        if on_ready is not None:
-            on_ready(dataset_format)
+    with _checked_dataset(dataset_path, layout, cfg, given is None, on_ready, with_odometry, require_groundtruth) as (
+        sequence, dataset_format,
+    ):
         if given is None:
             det_path, det_source = run_front_end(layout, sequence, cfg, progress, overwrite), "front end (RUN/detections.jsonl)"
         else:
@@ -170,12 +184,12 @@ def prepare_run(
         if not detections.frames:
             raise InputError(det_path, "no frames in the detections file")
         for f in detections.frames:  # beyond --max-depth is no reading, for given detections too
-            f.objects[:] = [d for d in f.objects if d.range <= cfg.dataset.max_depth]
-        odometry = _odometry(cfg, sequence, detections, str(dataset_path)) if with_odometry else None
-        f = focal_length(cfg.slam, detections, sequence.K)
+            f.objects[:] = within_range(f.objects, cfg.dataset.max_depth)
+        odometry = _odometry(cfg, sequence, detections) if with_odometry else None
+        focal = focal_length(cfg.slam, detections, sequence.K)
         groundtruth = sequence.groundtruth
     seconds = {"front_end" if given is None else "load_dataset": t1 - t0, "load_detections_and_odometry": time.perf_counter() - t1}
-    return PreparedRun(detections, det_path, det_source, groundtruth, odometry, f, dataset_format, seconds)
+    return PreparedRun(detections, det_path, det_source, groundtruth, odometry, focal, dataset_format, seconds)
 
 
 def run_slam(
@@ -191,7 +205,7 @@ def run_slam(
     """Everything `loss-slam slam` does; `on_keyframe` sees each keyframe's estimate as it is made. With the
     front end to run and `stream`, its stages and the back end overlap (stream.py); the outputs are the same."""
     dataset_path, layout = Path(dataset_path), RunLayout(Path(run_dir))
-    if stream and not cfg.slam.detections and not _hand_made_detections(layout):
+    if stream and not cfg.slam.detections and not hand_made_detections(layout):
         return _run_streamed(dataset_path, layout, cfg, progress, on_keyframe, overwrite, on_ready)
     prep = prepare_run(dataset_path, layout, cfg, progress, overwrite=overwrite, on_ready=on_ready)
     params = slam_params(cfg.slam, prep.focal_length, prep.detections.header)
@@ -202,13 +216,6 @@ def run_slam(
     finished = FinishedRun(prep.detections, prep.detections_path, prep.detections_source, prep.groundtruth,
                            prep.odometry, params, result, stages, time.perf_counter() - t2, prep.focal_length)
     return _write_run(dataset_path, layout, cfg, finished, prep.dataset_format)
-
-
-def _hand_made_detections(layout: RunLayout) -> bool:
-    """RUN/detections.jsonl without a feature store: put there by hand (or another tool), used as it is."""
-    from loss_slam_cli.feature_store import FeatureStore
-
-    return layout.detections.is_file() and not FeatureStore(layout.root).exists()
 
 
 @dataclass
@@ -228,30 +235,21 @@ class FinishedRun:
 def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: bool,
                   on_keyframe: Callable[[KeyframeEstimate], None] | None, overwrite: bool,
                   on_ready: Callable[[str], None] | None) -> SlamRun:
-    from loss_slam_cli.pipeline.checked_sequence import open_checked
     from loss_slam_cli.pipeline.stream import stream_front_and_back_end
 
     t0 = time.perf_counter()
-    check_back_end_options(cfg.slam)
-    preflight.check_writable(layout.root)
-    with open_checked(dataset_path, cfg.dataset) as sequence:
-        preflight.check_odometry(cfg, sequence, str(dataset_path))
-        preflight.check_intrinsics(sequence, str(dataset_path))
-        dataset_format = str(getattr(sequence, "format", "") or cfg.dataset.format)
-        if on_ready is not None:
-            on_ready(dataset_format)
-        groundtruth, K = sequence.groundtruth, sequence.K
+    with _checked_dataset(dataset_path, layout, cfg, True, on_ready) as (sequence, dataset_format):
+        groundtruth = sequence.groundtruth
+        focal = focal_from_header(cfg.slam, {}, sequence.K)  # segment's detections header names no intrinsics
 
-        def params_for(manifest: dict[str, Any]) -> SlamParams:  # what segment's detections header will say
-            header = {"encoder": manifest.get("encoder")}
-            return slam_params(cfg.slam, focal_from_header(cfg.slam, header, K), header)
+        def params_for(manifest: dict[str, Any]) -> SlamParams:  # from what segment's detections header will say
+            return slam_params(cfg.slam, focal, {"encoder": manifest.get("encoder")})
 
-        det_path, detections, odometry, result, seconds = stream_front_and_back_end(
+        det_path, detections, odometry, params, result, seconds = stream_front_and_back_end(
             layout, sequence, cfg, params_for, progress, on_keyframe, overwrite)
     stages = {"front_end_and_back_end_streamed": time.perf_counter() - t0, **{f"loop.{k}": v for k, v in result.stage_seconds.items()}}
     finished = FinishedRun(detections, det_path, "front end (RUN/detections.jsonl), streamed", groundtruth, odometry,
-                           params_for({"encoder": detections.header.get("encoder")}), result, stages, seconds["stream"],
-                           focal_from_header(cfg.slam, detections.header, K))
+                           params, result, stages, seconds, focal)
     return _write_run(dataset_path, layout, cfg, finished, dataset_format)
 
 
@@ -270,14 +268,14 @@ def _write_run(dataset_path: Path, layout: RunLayout, cfg: Config, run: Finished
             "odometry": ape_summary(run.groundtruth, result.odometry, cfg.eval.t_max_diff),
         }
     header = (
-        f"loss-slam {__version__} slam: backend {params.backend}{' geometric-only' if params.gates.geometric_only else ''}, "
+        f"loss-slam {__version__} slam: backend {backend_label(params)}, "
         f"odometry {odometry.label}, detections {run.detections_path}\nT_world_cam of the camera optical frame, t tx ty tz qx qy qz qw"
     )
     paths = write_outputs(layout, result, run.detections.latent_dim, header, report, run.groundtruth, cfg.slam.map_png)
     return SlamRun(result, report, paths, dataset_format)
 
 
-def _odometry(cfg: Config, sequence, detections: DetectionsFile, dataset_name: str) -> KeyframeOdometry:
+def _odometry(cfg: Config, sequence, detections: DetectionsFile) -> KeyframeOdometry:
     stamps = np.array([f.timestamp for f in detections.frames])
     return resolve_keyframe_odometry(sequence, stamps, cfg.dataset, cfg.slam)
 
@@ -289,8 +287,7 @@ def _back_end(
     progress: bool,
     on_keyframe: Callable[[KeyframeEstimate], None] | None,
 ) -> SlamResult:
-    label = f"slam {params.backend.upper()}{' geometric-only' if params.gates.geometric_only else ''}"
-    with StageProgress(label, total=len(detections.frames), unit="keyframes", enabled=progress) as bar:
+    with StageProgress(f"slam {backend_label(params, upper=True)}", total=len(detections.frames), unit="keyframes", enabled=progress) as bar:
 
         def tick(done: int, estimate: KeyframeEstimate | None) -> None:
             if estimate is not None and on_keyframe is not None:

@@ -21,12 +21,12 @@ from typing import Any, Callable
 import numpy as np
 
 from loss_slam_cli.config import Config
-from loss_slam_cli.detections import DetectionsFile, FrameDetections, as_written, read_detections
+from loss_slam_cli.detections import DetectionsFile, FrameDetections, as_written, read_detections, within_range
 from loss_slam_cli.errors import InputError
 from loss_slam_cli.feature_store import FeatureStore
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.pipeline import preflight
-from loss_slam_cli.pipeline.backend_loop import odometry_noise
+from loss_slam_cli.pipeline.backend_loop import backend_label, odometry_noise
 from loss_slam_cli.pipeline.front_end import run_segment_stage
 from loss_slam_cli.pipeline.layout import RunLayout
 from loss_slam_cli.progress import StageProgress
@@ -141,7 +141,7 @@ class StreamedBackEnd:
             self.skipped.append(k)
             self.bar.advance(1)
             return
-        objects = [d for d in as_written(frame).objects if d.range <= self.max_depth]  # what the batch run reads
+        objects = within_range(as_written(frame).objects, self.max_depth)  # what the batch run reads
         estimate = self.backend.add_keyframe(frame.timestamp, self.odometry.poses[k], objects, frame.frame_index)
         if self.on_keyframe is not None:
             self.on_keyframe(estimate)
@@ -162,9 +162,10 @@ class StreamedBackEnd:
 def stream_front_and_back_end(
     layout: RunLayout, sequence: Any, cfg: Config, params_for: Callable[[dict], Any], progress: bool,
     on_keyframe: Callable[[KeyframeEstimate], None] | None, overwrite: bool,
-) -> tuple[Path, DetectionsFile, Any, SlamResult, dict[str, float]]:
+) -> tuple[Path, DetectionsFile, Any, Any, SlamResult, float]:
     """Extract, segment and the back end over an open sequence, overlapped. `params_for(feature_manifest)` gives
-    the back end's parameters. Returns the detections file, its contents, the odometry, the result, timings."""
+    the back end's parameters. Returns the detections file, its contents, the odometry, the back end's parameters,
+    the result and the seconds it all took."""
     from loss_slam_cli.encoder.extract import encoder_info, plan_extraction
     from loss_slam_cli.encoder.registry import build_encoder, resolve_config
     from loss_slam_cli.odometry import resolve_keyframe_odometry
@@ -179,8 +180,7 @@ def stream_front_and_back_end(
     params = params_for(plan.manifest)
     handoff = FrameHandoff(sequence, AHEAD)
     worker = threading.Thread(target=_encode_all, args=(plan, encoder, sequence, handoff), name="loss-slam-encode", daemon=True)
-    label = f"slam {params.backend.upper()}{' geometric-only' if params.gates.geometric_only else ''} (streaming)"
-    with StageProgress(label, total=len(plan.frames), unit="keyframes", enabled=progress, line_first=True) as bar:
+    with StageProgress(f"slam {backend_label(params, upper=True)} (streaming)", total=len(plan.frames), unit="keyframes", enabled=progress, line_first=True) as bar:
         back_end = StreamedBackEnd(layout, plan.frames, odometry, params, cfg.dataset.max_depth, handoff, bar, on_keyframe)
         worker.start()
         try:
@@ -192,5 +192,5 @@ def stream_front_and_back_end(
     result = back_end.finish()
     detections = read_detections(report.path)
     for f in detections.frames:  # beyond --max-depth is no reading, as for the batch run
-        f.objects[:] = [d for d in f.objects if d.range <= cfg.dataset.max_depth]
-    return report.path, detections, odometry, result, {"stream": time.perf_counter() - t0}
+        f.objects[:] = within_range(f.objects, cfg.dataset.max_depth)
+    return report.path, detections, odometry, params, result, time.perf_counter() - t0
