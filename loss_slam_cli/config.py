@@ -127,6 +127,11 @@ class SlamConfig:
     merge_every: int = 5  # keyframes between duplicate checks
     merge_max_co_observed: float = 0.5  # pairs seen side by side in more of their keyframes are two objects
     map_png: bool = True
+    # real-time replay of the streamed front end (pipeline/realtime.py): keyframes offered at the recording's
+    # pace times realtime_rate; at most realtime_queue wait, a newer one replaces the oldest (which is skipped)
+    realtime: bool = False
+    realtime_rate: float = 1.0
+    realtime_queue: int = 1
 
 
 @dataclass

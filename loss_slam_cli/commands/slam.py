@@ -41,6 +41,8 @@ def register(app: typer.Typer) -> None:
         preset: Optional[str] = typer.Option(None, "--preset", help="Front-end preset of extract and segment: paper | fast. \\[default: paper]", rich_help_panel=_FRONT),
         every: Optional[int] = typer.Option(None, "--every", help="Every N-th frame is a keyframe. \\[default: 0 = 5 Hz keyframes]", rich_help_panel=_FRONT),
         stream: bool = typer.Option(True, "--stream/--batch", help="Overlap the front end's stages and the back end, keyframe by keyframe (the same outputs; --batch runs them one after another).", rich_help_panel=_FRONT),
+        realtime: Optional[bool] = typer.Option(None, "--realtime/--no-realtime", help="Replay the recording at its own pace; keyframes the pipeline cannot keep up with are skipped (report.json counts them and the lag). \\[default: no: every keyframe, as fast as the machine goes]", rich_help_panel=_FRONT),
+        realtime_rate: Optional[float] = typer.Option(None, "--realtime-rate", help="Replay speed of --realtime (implies it), 2 = twice the recording's pace. \\[default: 1]", rich_help_panel=_FRONT),
         overwrite: bool = overwrite_option(),
         seed: Optional[int] = typer.Option(None, "--seed", help="Seed of noisy-gt odometry when the spec has none. \\[default: 0]", rich_help_panel=_RUN),
         map_png: Optional[bool] = typer.Option(None, "--map-png/--no-map-png", help="Write RUN/map.png. \\[default: yes]", rich_help_panel=_RUN),
@@ -63,6 +65,8 @@ def register(app: typer.Typer) -> None:
 
           loss-slam slam sim/ --detections oracle --odometry noisy-gt:5:1 --geometric-only --run runs/geo
 
+          loss-slam slam recording.bag --run runs/live --realtime --preset fast   (at the recording's pace)
+
           loss-slam slam --run runs/bag   (after `loss-slam extract recording.bag --run runs/bag ...`: no option repeated)
         """
         from rich.console import Console
@@ -76,6 +80,7 @@ def register(app: typer.Typer) -> None:
                 backend=backend, odometry=odometry, detections=detections, geometric_only=geometric_only, alpha=alpha,
                 beta=beta, search_radius=search_radius, pixel_sigma=pixel_sigma, range_sigma=range_sigma,
                 range_sigma_quadratic=range_sigma_quadratic, focal_length=focal_length, seed=seed, map_png=map_png,
+                realtime=True if realtime is None and realtime_rate is not None else realtime, realtime_rate=realtime_rate,
             ),
             "extract": dict(encoder=encoder, weights=None if weights is None else str(weights), download=download, preset=preset, every=every),
             "segment": dict(preset=preset),

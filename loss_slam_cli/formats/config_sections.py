@@ -33,7 +33,7 @@ BOUNDS: dict[str, dict[str, Any]] = {
              "pixel_sigma": GT0, "focal_length": GE0, "range_sigma": GT0, "range_sigma_quadratic": GE0,
              "odometry_sigma_translation": GT0, "odometry_sigma_rotation": GT0, "noisy_gt_base_std": GE0,
              "odometry_max_gap": GT0, "prior_sigma": GT0, "relinearize_threshold": GE0, "relinearize_skip": GE1,
-             "grid_refresh_every": GE1},
+             "grid_refresh_every": GE1, "realtime_rate": GT0, "realtime_queue": Field(ge=1, le=2)},
     "eval": {"t_max_diff": GE0, "delta": GT0, "delta_tol": GE0},
     "train": {"embed_dim": GE1, "depth": GE1, "num_heads": GE1, "patch_size": GE1, "mlp_ratio": GT0,
               "out_dim": GE1, "head_hidden_dim": GE1, "head_bottleneck_dim": GE1, "global_size": GE1,

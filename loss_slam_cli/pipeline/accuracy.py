@@ -21,8 +21,12 @@ def ape_rmse(groundtruth: Trajectory, estimate: Trajectory, align: bool, t_max_d
     return float(result.ape.statistics.rmse)
 
 
-def ape_summary(groundtruth: Trajectory, estimate: Trajectory, t_max_diff: float = 0.01) -> dict[str, float]:
+MIN_ALIGNED = 3  # poses an SE(3) alignment needs
+
+
+def ape_summary(groundtruth: Trajectory, estimate: Trajectory, t_max_diff: float = 0.01) -> dict[str, float | None]:
+    """Both numbers; se3 is None for a run of fewer keyframes than an alignment needs (a short real-time replay)."""
     return {
         "unaligned_rmse_m": ape_rmse(groundtruth, estimate, False, t_max_diff),
-        "se3_rmse_m": ape_rmse(groundtruth, estimate, True, t_max_diff),
+        "se3_rmse_m": ape_rmse(groundtruth, estimate, True, t_max_diff) if len(estimate) >= MIN_ALIGNED else None,
     }

@@ -9,6 +9,7 @@ Detections (`--detections`):
 
 from __future__ import annotations
 
+import logging
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -205,7 +206,11 @@ def run_slam(
     """Everything `loss-slam slam` does; `on_keyframe` sees each keyframe's estimate as it is made. With the
     front end to run and `stream`, its stages and the back end overlap (stream.py); the outputs are the same."""
     dataset_path, layout = Path(dataset_path), RunLayout(Path(run_dir))
-    if stream and not cfg.slam.detections and not hand_made_detections(layout):
+    streamed = stream and not cfg.slam.detections and not hand_made_detections(layout)
+    if cfg.slam.realtime and not streamed:
+        raise UsageError("--realtime replays the recording through the streamed front end: "
+                         + ("drop --batch" if not stream else "it does not apply to given detections (--detections, or RUN/detections.jsonl made elsewhere)"))
+    if streamed:
         return _run_streamed(dataset_path, layout, cfg, progress, on_keyframe, overwrite, on_ready)
     prep = prepare_run(dataset_path, layout, cfg, progress, overwrite=overwrite, on_ready=on_ready)
     params = slam_params(cfg.slam, prep.focal_length, prep.detections.header)
@@ -230,14 +235,17 @@ class FinishedRun:
     stages: dict[str, float]
     loop_seconds: float
     focal_length: float
+    realtime: dict[str, Any] | None = None  # what a real-time replay skipped, and its lag
 
 
 def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: bool,
                   on_keyframe: Callable[[KeyframeEstimate], None] | None, overwrite: bool,
                   on_ready: Callable[[str], None] | None) -> SlamRun:
+    from loss_slam_cli.pipeline.realtime import RealtimeOptions
     from loss_slam_cli.pipeline.stream import stream_front_and_back_end
 
     t0 = time.perf_counter()
+    realtime = RealtimeOptions(cfg.slam.realtime_rate, cfg.slam.realtime_queue) if cfg.slam.realtime else None
     with _checked_dataset(dataset_path, layout, cfg, True, on_ready) as (sequence, dataset_format):
         groundtruth = sequence.groundtruth
         focal = focal_from_header(cfg.slam, {}, sequence.K)  # segment's detections header names no intrinsics
@@ -245,11 +253,11 @@ def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: 
         def params_for(manifest: dict[str, Any]) -> SlamParams:  # from what segment's detections header will say
             return slam_params(cfg.slam, focal, {"encoder": manifest.get("encoder")})
 
-        det_path, detections, odometry, params, result, seconds = stream_front_and_back_end(
-            layout, sequence, cfg, params_for, progress, on_keyframe, overwrite)
-    stages = {"front_end_and_back_end_streamed": time.perf_counter() - t0, **{f"loop.{k}": v for k, v in result.stage_seconds.items()}}
-    finished = FinishedRun(detections, det_path, "front end (RUN/detections.jsonl), streamed", groundtruth, odometry,
-                           params, result, stages, seconds, focal)
+        out = stream_front_and_back_end(layout, sequence, cfg, params_for, progress, on_keyframe, overwrite, realtime)
+    stages = {"front_end_and_back_end_streamed": time.perf_counter() - t0, **{f"loop.{k}": v for k, v in out.result.stage_seconds.items()}}
+    source = "front end (RUN/detections.jsonl), streamed" + (", real time" if realtime else "")
+    finished = FinishedRun(out.detections, out.detections_path, source, groundtruth, out.odometry, out.params, out.result,
+                           stages, out.seconds, focal, out.realtime)
     return _write_run(dataset_path, layout, cfg, finished, dataset_format)
 
 
@@ -262,6 +270,13 @@ def _write_run(dataset_path: Path, layout: RunLayout, cfg: Config, run: Finished
         {"alpha": resolved_alpha(cfg.slam, run.detections.header)[1],
          "noise": resolved_noise(cfg.slam, run.focal_length, run.detections.header)[1]},
     )
+    if run.realtime is not None:
+        from loss_slam_cli.pipeline.realtime import notice
+
+        report["keyframes"]["skipped_realtime"] = run.realtime["skipped"]
+        report["keyframes"]["total"] += run.realtime["skipped"]
+        report["realtime"] = run.realtime
+        logging.getLogger(__name__).warning(notice(run.realtime))
     if run.groundtruth is not None:
         report["ape_vs_groundtruth"] = {
             "estimate": ape_summary(run.groundtruth, result.trajectory, cfg.eval.t_max_diff),

@@ -9,12 +9,17 @@ frames ahead (memory stays flat). Only the worker touches the dataset reader.
 Every stage keeps its own files and caches (RUN/features, RUN/segments, detections.jsonl), so the outputs are
 the batch run's, byte for byte, and an interrupted run resumes like a batch one. trajectory.tum is written as a
 snapshot every `snapshot_every` keyframes (report.json, written last, is what says a run is finished).
+
+With `realtime` (realtime.py) a player thread offers the keyframes at the recording's pace to a slot of one or
+two; the worker encodes what it takes from there, one keyframe at a time, and the frames the slot let go are
+left out of segmentation and the back end.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -29,6 +34,7 @@ from loss_slam_cli.pipeline import preflight
 from loss_slam_cli.pipeline.backend_loop import backend_label, odometry_noise
 from loss_slam_cli.pipeline.front_end import run_segment_stage
 from loss_slam_cli.pipeline.layout import RunLayout
+from loss_slam_cli.pipeline.realtime import NewestSlot, RealtimeOptions, Replay
 from loss_slam_cli.progress import StageProgress
 from loss_slam_cli.slam.backend import Backend, KeyframeEstimate, SlamResult
 from loss_slam_cli.trajectory import write_tum
@@ -49,6 +55,7 @@ class FrameHandoff:
         self._ahead = ahead
         self._frames: dict[int, Frame] = {}
         self._ready: set[int] = set()
+        self._skipped: set[int] = set()
         self._cv = threading.Condition()
         self._error: BaseException | None = None
         self._stopped = False
@@ -64,18 +71,26 @@ class FrameHandoff:
             self._ready.add(index)
             self._cv.notify_all()
 
+    def skip(self, index: int) -> None:
+        """A keyframe that will never come (a real-time replay let it go)."""
+        with self._cv:
+            self._skipped.add(index)
+            self._cv.notify_all()
+
     def fail(self, exc: BaseException) -> None:
         with self._cv:
             self._error = exc
             self._cv.notify_all()
 
     # segmentation's side
-    def wait_for(self, index: int) -> None:
+    def wait_for(self, index: int) -> bool:
+        """True once the keyframe is here, False if it was skipped."""
         with self._cv:
-            while index not in self._ready and self._error is None:
+            while index not in self._ready and index not in self._skipped and self._error is None:
                 self._cv.wait()
             if self._error is not None:
                 raise self._error
+            return index in self._ready
 
     def release(self, index: int) -> None:
         with self._cv:
@@ -116,6 +131,29 @@ def _encode_all(plan: Any, encoder: Any, sequence: Any, handoff: FrameHandoff) -
         handoff.fail(exc)
 
 
+def _encode_offered(plan: Any, encoder: Any, slot: NewestSlot, handoff: FrameHandoff) -> None:
+    """The real-time worker: each keyframe taken from the player's slot encoded (where not done yet), handed over."""
+    from loss_slam_cli.encoder.extract import encode_images
+
+    try:
+        while (item := slot.take()) is not None:
+            index, frame = item
+            if index not in plan.done:
+                plan.write_batch([index], encode_images(encoder, [frame.rgb]))
+            handoff.put(index, frame, 1)
+    except _Stopped:
+        return
+    except BaseException as exc:
+        handoff.fail(exc)
+
+
+def _play(replay: Replay, frames: list[int], sequence: Any, slot: NewestSlot, handoff: FrameHandoff) -> None:
+    try:
+        replay.play(frames, sequence.__getitem__, slot)
+    except BaseException as exc:  # a frame that cannot be read ends the run, in the main thread
+        handoff.fail(exc)
+
+
 class StreamedBackEnd:
     """The back end fed each keyframe as segmentation finishes it (segment.run.FrameHooks)."""
 
@@ -127,9 +165,12 @@ class StreamedBackEnd:
         self.handoff, self.bar, self.on_keyframe, self.snapshot_every = handoff, bar, on_keyframe, snapshot_every
         self.backend: Backend | None = None
         self.skipped: list[int] = []
+        self.replay: Replay | None = None  # told of each estimate, for the lag
 
-    def before(self, index: int) -> None:
-        self.handoff.wait_for(index)
+    def before(self, index: int) -> bool:
+        if not self.handoff.wait_for(index):
+            self.bar.advance(1, note="skipped (real time)")
+            return False
         if self.backend is None:  # the latents are cluster centroids of the descriptors: the same size
             latent_dim = int(FeatureStore(self.layout.root).read(index).descriptors.shape[-1])
             self.backend = Backend(self.params, latent_dim, odometry_noise(self.odometry))
@@ -143,6 +184,8 @@ class StreamedBackEnd:
             return
         objects = within_range(as_written(frame).objects, self.max_depth)  # what the batch run reads
         estimate = self.backend.add_keyframe(frame.timestamp, self.odometry.poses[k], objects, frame.frame_index)
+        if self.replay is not None:
+            self.replay.estimate_made(frame.frame_index)
         if self.on_keyframe is not None:
             self.on_keyframe(estimate)
         x, y, z = estimate.pose[:3, 3]
@@ -159,13 +202,24 @@ class StreamedBackEnd:
         return result
 
 
+@dataclass
+class StreamOutcome:
+    detections_path: Path
+    detections: DetectionsFile
+    odometry: Any
+    params: Any
+    result: SlamResult
+    seconds: float
+    realtime: dict[str, Any] | None = None  # realtime.Replay.summary() of a real-time replay
+
+
 def stream_front_and_back_end(
     layout: RunLayout, sequence: Any, cfg: Config, params_for: Callable[[dict], Any], progress: bool,
-    on_keyframe: Callable[[KeyframeEstimate], None] | None, overwrite: bool,
-) -> tuple[Path, DetectionsFile, Any, Any, SlamResult, float]:
-    """Extract, segment and the back end over an open sequence, overlapped. `params_for(feature_manifest)` gives
-    the back end's parameters. Returns the detections file, its contents, the odometry, the back end's parameters,
-    the result and the seconds it all took."""
+    on_keyframe: Callable[[KeyframeEstimate], None] | None, overwrite: bool, realtime: RealtimeOptions | None = None,
+) -> StreamOutcome:
+    """Extract, segment and the back end over an open sequence, overlapped; with `realtime`, the keyframes
+    offered at the recording's pace and skipped when the pipeline is behind. `params_for(feature_manifest)`
+    gives the back end's parameters."""
     from loss_slam_cli.encoder.extract import encoder_info, plan_extraction
     from loss_slam_cli.encoder.registry import build_encoder, resolve_config
     from loss_slam_cli.odometry import resolve_keyframe_odometry
@@ -173,24 +227,43 @@ def stream_front_and_back_end(
 
     t0 = time.perf_counter()
     resolved = resolve_config(cfg.extract)
+    if realtime is not None:  # one keyframe at a time, as they come (what the manifest then records)
+        resolved = replace(resolved, batch_size=1)
     encoder = build_encoder(cfg.extract)
     plan = plan_extraction(sequence, layout.root, encoder_info(encoder), resolved, overwrite)
-    odometry = resolve_keyframe_odometry(sequence, np.asarray(plan.manifest["timestamps"], dtype=float), cfg.dataset, cfg.slam)
+    stamps = np.asarray(plan.manifest["timestamps"], dtype=float)
+    odometry = resolve_keyframe_odometry(sequence, stamps, cfg.dataset, cfg.slam)  # every keyframe's: skipped ones compose
     preflight.check_keyframes(odometry, sequence.path)
     params = params_for(plan.manifest)
-    handoff = FrameHandoff(sequence, AHEAD)
-    worker = threading.Thread(target=_encode_all, args=(plan, encoder, sequence, handoff), name="loss-slam-encode", daemon=True)
-    with StageProgress(f"slam {backend_label(params, upper=True)} (streaming)", total=len(plan.frames), unit="keyframes", enabled=progress, line_first=True) as bar:
+    handoff = FrameHandoff(sequence, AHEAD if realtime is None else 0)
+    replay, threads = None, []
+    if realtime is None:
+        threads.append(threading.Thread(target=_encode_all, args=(plan, encoder, sequence, handoff), name="loss-slam-encode", daemon=True))
+    else:
+        replay = Replay(dict(zip(plan.frames, stamps.tolist())), realtime)
+        slot: NewestSlot = NewestSlot(realtime.depth, lambda item: replay.dropped(item[0], handoff.skip))
+        threads.append(threading.Thread(target=_play, args=(replay, plan.frames, sequence, slot, handoff), name="loss-slam-player", daemon=True))
+        threads.append(threading.Thread(target=_encode_offered, args=(plan, encoder, slot, handoff), name="loss-slam-encode", daemon=True))
+    label = f"slam {backend_label(params, upper=True)} ({'real time' if realtime else 'streaming'})"
+    with StageProgress(label, total=len(plan.frames), unit="keyframes", enabled=progress, line_first=True) as bar:
         back_end = StreamedBackEnd(layout, plan.frames, odometry, params, cfg.dataset.max_depth, handoff, bar, on_keyframe)
-        worker.start()
+        back_end.replay = replay
+        for thread in threads:
+            thread.start()
         try:
             report = run_segment_stage(layout, handoff, cfg, progress=False, hooks=FrameHooks(back_end.before, back_end.after))
         finally:
             handoff.stop()
-            worker.join()
-    plan.finish(time.perf_counter() - t0)
+            if replay is not None:
+                replay.stopped.set()
+                slot.close()
+            for thread in threads:
+                thread.join()
+    if replay is None or not replay.skipped:  # a replay that skipped leaves the store for a later run to complete
+        plan.finish(time.perf_counter() - t0)
     result = back_end.finish()
     detections = read_detections(report.path)
     for f in detections.frames:  # beyond --max-depth is no reading, as for the batch run
         f.objects[:] = within_range(f.objects, cfg.dataset.max_depth)
-    return report.path, detections, odometry, params, result, time.perf_counter() - t0
+    return StreamOutcome(report.path, detections, odometry, params, result, time.perf_counter() - t0,
+                         None if replay is None else replay.summary())

@@ -13,7 +13,14 @@ def summary_table(report: dict[str, Any], paths: dict[str, Path]) -> Table:
     table = Table(title=title, show_header=False)
     kf = report["keyframes"]
     skipped = f", {kf['skipped_no_odometry']} skipped (no odometry)" if kf["skipped_no_odometry"] else ""
+    if kf.get("skipped_realtime"):
+        skipped += f", {kf['skipped_realtime']} skipped (real time: the pipeline was behind)"
     table.add_row("keyframes", f"{kf['used']} of {kf['total']}{skipped}")
+    rt = report.get("realtime")
+    if rt:
+        lag = rt["lag_s"]
+        table.add_row("real time", f"{rt['rate']:g}x the recording's pace, lag median {lag['median']:.2f} s, max {lag['max']:.2f} s"
+                      if lag["median"] is not None else f"{rt['rate']:g}x the recording's pace")
     per, cpu = report["per_keyframe_ms"], report["per_keyframe_cpu_ms"]
     rate, cpu_rate = report["keyframes_per_second"], report["keyframes_per_cpu_second"]
     speed = f"{rate:.0f} keyframes/s" if rate else "-"
@@ -41,11 +48,12 @@ def summary_table(report: dict[str, Any], paths: dict[str, Path]) -> Table:
     ape = report.get("ape_vs_groundtruth")
     if ape:
         e, o = ape["estimate"], ape["odometry"]
-        table.add_row(
-            "APE RMSE",
-            f"estimate {e['unaligned_rmse_m']:.3f} m (SE3-aligned {e['se3_rmse_m']:.3f}), "
-            f"odometry {o['unaligned_rmse_m']:.3f} m (SE3-aligned {o['se3_rmse_m']:.3f})",
-        )
+        table.add_row("APE RMSE", f"estimate {_ape(e)}, odometry {_ape(o)}")
     for name, path in paths.items():
         table.add_row(name, str(path))
     return table
+
+
+def _ape(ape: dict[str, float | None]) -> str:
+    se3 = ape["se3_rmse_m"]
+    return f"{ape['unaligned_rmse_m']:.3f} m (SE3-aligned {'-' if se3 is None else f'{se3:.3f}'})"

@@ -67,9 +67,10 @@ class FrameSource(Protocol):
 
 @dataclass(frozen=True)
 class FrameHooks:
-    """Called around each frame, in order: `before(index)` (e.g. wait for its features), `after(detections)`."""
+    """Called around each frame, in order: `before(index)` (e.g. wait for its features; False: leave the frame
+    out, as a real-time replay does with keyframes it had to skip), `after(detections)`."""
 
-    before: Callable[[int], None]
+    before: Callable[[int], bool | None]
     after: Callable[[FrameDetections], None]
 
 
@@ -206,8 +207,9 @@ def _segment_frames(
     results: dict[int, FrameDetections] = {}
     with StageProgress(label, total=len(indices), unit="keyframes", enabled=progress) as bar:
         for index in indices:
-            if hooks is not None:
-                hooks.before(index)
+            if hooks is not None and hooks.before(index) is False:
+                bar.advance(1, note="skipped")
+                continue
             key = key_of(index)
             cached = cache.load(index, key)
             if cached is not None and all(p.is_file() for p in outputs_of(index)):
@@ -224,7 +226,7 @@ def _segment_frames(
             if hooks is not None:
                 hooks.after(fd)
             bar.advance(1, note=f"{len(fd.objects)} objects")
-    frames = [results[i] for i in indices]
+    frames = [results[i] for i in indices if i in results]
     report.frames = len(frames)
     report.objects = sum(len(f.objects) for f in frames)
     report.dropped_no_depth = sum(f.dropped_no_depth for f in frames)
@@ -304,7 +306,7 @@ def _open_set(
     frames = _segment_frames(report, indices, "segment", progress, cache, key_of, outputs_of, compute, hooks)
     latent_dim = next((len(o.latent) for f in frames for o in f.objects), 0)
     if latent_dim == 0:
-        latent_dim = int(store.read(indices[0]).descriptors.shape[-1])
+        latent_dim = int(store.read(frames[0].frame_index if frames else indices[0]).descriptors.shape[-1])
     write_detections(
         report.path, frames, latent_dim, "segment",
         encoder=manifest.get("encoder"), segment=dataclasses.asdict(cfg), dataset=dataset_id,
