@@ -40,6 +40,8 @@ def register(app: typer.Typer) -> None:
         download: Optional[bool] = typer.Option(None, "--download", help="Fetch the official DINO weights if none are local.", rich_help_panel=_FRONT),
         preset: Optional[str] = typer.Option(None, "--preset", help="Front-end preset of extract and segment: paper | fast. \\[default: paper]", rich_help_panel=_FRONT),
         every: Optional[int] = typer.Option(None, "--every", help="Every N-th frame is a keyframe. \\[default: 0 = 5 Hz keyframes]", rich_help_panel=_FRONT),
+        device: Optional[str] = typer.Option(None, "--device", help="Where the encoder runs: cpu | cuda | cuda:N (an error where CUDA is absent, never a silent CPU run). \\[default: cpu]", rich_help_panel=_FRONT),
+        batch_size: Optional[int] = typer.Option(None, "--batch-size", help="Keyframes per encoder forward pass (a GPU wants 8-32; --realtime encodes one at a time). \\[default: 1]", rich_help_panel=_FRONT),
         stream: bool = typer.Option(True, "--stream/--batch", help="Overlap the front end's stages and the back end, keyframe by keyframe (the same outputs; --batch runs them one after another).", rich_help_panel=_FRONT),
         realtime: Optional[bool] = typer.Option(None, "--realtime/--no-realtime", help="Replay the recording at its own pace; keyframes the pipeline cannot keep up with are skipped (report.json counts them and the lag). \\[default: no: every keyframe, as fast as the machine goes]", rich_help_panel=_FRONT),
         realtime_rate: Optional[float] = typer.Option(None, "--realtime-rate", help="Replay speed of --realtime (implies it), 2 = twice the recording's pace. \\[default: 1]", rich_help_panel=_FRONT),
@@ -82,7 +84,8 @@ def register(app: typer.Typer) -> None:
                 range_sigma_quadratic=range_sigma_quadratic, focal_length=focal_length, seed=seed, map_png=map_png,
                 realtime=True if realtime is None and realtime_rate is not None else realtime, realtime_rate=realtime_rate,
             ),
-            "extract": dict(encoder=encoder, weights=None if weights is None else str(weights), download=download, preset=preset, every=every),
+            "extract": dict(encoder=encoder, weights=None if weights is None else str(weights), download=download, preset=preset, every=every,
+                            device=device, batch_size=batch_size),
             "segment": dict(preset=preset),
         }
         with settled_run(ctx, dataset_path, run, flags, overwrite) as (layout, path, cfg):
