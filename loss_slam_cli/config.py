@@ -75,6 +75,7 @@ class SegmentConfig:
     nredo: int = 10
     seed: int = 0
     threads: int = 1  # FAISS OpenMP threads (fixed, so results do not depend on the machine)
+    device: str = "cpu"  # cpu | cuda[:N]: where the k-means runs (slam --device sets it with the encoder's)
     saliency_threshold: float = 0.11
     erosion_kernel: int = 7
     grabcut_iterations: int = 5

@@ -86,7 +86,7 @@ def register(app: typer.Typer) -> None:
             ),
             "extract": dict(encoder=encoder, weights=None if weights is None else str(weights), download=download, preset=preset, every=every,
                             device=device, batch_size=batch_size),
-            "segment": dict(preset=preset),
+            "segment": dict(preset=preset, device=device),
         }
         with settled_run(ctx, dataset_path, run, flags, overwrite) as (layout, path, cfg):
             stages = ["slam"] if cfg.slam.detections else ["extract", "segment", "slam"]

@@ -53,14 +53,28 @@ def l2_normalise(x: np.ndarray, axis: int = -1) -> np.ndarray:
     return x / np.maximum(norm, np.float32(1e-12))
 
 
-def _kmeans(train: np.ndarray, everything: np.ndarray, k: int, niter: int, nredo: int, seed: int):
+def _kmeans(train: np.ndarray, everything: np.ndarray, k: int, niter: int, nredo: int, seed: int, gpu: bool = False):
     import faiss
 
     # min_points_per_centroid only controls a warning on stderr; everything else is faiss' default.
-    km = faiss.Kmeans(train.shape[1], k, niter=niter, nredo=nredo, seed=seed, min_points_per_centroid=1)
+    km = faiss.Kmeans(train.shape[1], k, niter=niter, nredo=nredo, seed=seed, min_points_per_centroid=1, gpu=gpu)
     km.train(train)
     sq_dist, labels = km.index.search(everything, 1)
     return km.centroids.copy(), labels[:, 0].astype(np.int64), float(sq_dist.astype(np.float64).sum())
+
+
+def kmeans_for(device: str):
+    """The k-means the elbow search fits with: faiss on the CPU; on a GPU faiss' own where faiss has GPU
+    support, else the torch one (device_kmeans.py)."""
+    if device == "cpu":
+        return _kmeans
+    import faiss
+
+    if getattr(faiss, "get_num_gpus", lambda: 0)() > 0:
+        return lambda *args: _kmeans(*args, gpu=True)
+    from loss_slam_cli.segment.device_kmeans import DeviceKMeans
+
+    return DeviceKMeans(device)
 
 
 def cluster_descriptors(
@@ -74,6 +88,7 @@ def cluster_descriptors(
     nredo: int = 10,
     seed: int = 0,
     threads: int = 1,
+    kmeans=_kmeans,
 ) -> Clustering:
     """Cluster (N, D) descriptors (normalised here) with the elbow rule described in the module docstring."""
     if elbow_pick not in ELBOW_PICKS:
@@ -96,7 +111,7 @@ def cluster_descriptors(
             if k > len(train) or (ssd and ssd[-1] <= _PERFECT_FIT * len(x)):
                 chosen = k - 1
                 break
-            centroids, labels, s = _kmeans(train, x, k, niter, nredo, seed)
+            centroids, labels, s = kmeans(train, x, k, niter, nredo, seed)
             fits.append((centroids, labels))
             ssd.append(s)
             if k >= 2 and s > elbow_ratio * ssd[-2]:

@@ -16,7 +16,7 @@ from loss_slam_cli.config import SegmentConfig
 from loss_slam_cli.detections import Detection
 from loss_slam_cli.feature_store import FrameFeatures
 from loss_slam_cli.errors import InputError
-from loss_slam_cli.segment.cluster import Clustering, cluster_descriptors
+from loss_slam_cli.segment.cluster import Clustering, cluster_descriptors, kmeans_for
 from loss_slam_cli.segment.instances import ComponentCounts, Instance, drop_duplicates, refine_candidates, split_components
 from loss_slam_cli.segment.lift import lift_mask
 from loss_slam_cli.segment.resample import grid_to_image, resize_rgb
@@ -89,6 +89,7 @@ def segment_frame(
         nredo=cfg.nredo,
         seed=cfg.seed,
         threads=cfg.threads,
+        kmeans=kmeans_for(cfg.device),
     )
     grid_labels = clustering.labels.reshape(gh, gw)
     mean_saliency = cluster_saliency(grid_labels, features.saliency, clustering.k)

@@ -270,6 +270,8 @@ def _open_set(
         raise InputError(store.root, "the feature store holds no frames")
     params = {k: getattr(cfg, k) for k in _OPEN_SET_KEYS}
     params["preset"] = cfg.preset  # a preset also sets rules that are not options (segment/presets.py)
+    if cfg.device != "cpu":  # a GPU k-means' centroids differ from faiss' in the last digits (CPU keys unchanged)
+        params["device"] = cfg.device
     truth = find_ground_truth(dataset_id["path"])
     params["ground_truth_masks"] = truth.digest if truth is not None else None
     masks_dir = run_dir / "masks"
