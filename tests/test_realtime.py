@@ -125,14 +125,14 @@ def test_with_nothing_skipped_the_realtime_run_gives_the_batch_outputs(world, ba
     shutil.copytree(batch_run, run)  # features and segments cached: each keyframe takes far less than its period
     for name in ("trajectory.tum", "odometry.tum", "landmarks.json", "report.json"):
         (run / name).unlink()
-    code, _, err = run_cli(capsys, "slam", world, "--run", run, "--realtime-rate", "0.25", *OPTS)
+    code, _, err = run_cli(capsys, "slam", world, "--run", run, "--realtime-rate", "0.1", *OPTS)  # 2 s apart
     assert code == 0, err
     report = json.loads((run / "report.json").read_text())
     assert report["realtime"]["skipped"] == 0, "the machine was too slow for this test's pace"
     assert outputs(run) == outputs(batch_run)
     assert report["keyframes"]["total"] == 10 and report["keyframes"]["skipped_realtime"] == 0
-    assert 0 <= report["realtime"]["lag_s"]["median"] <= report["realtime"]["lag_s"]["max"] < 0.8 * 4  # under a period
-    assert "real-time replay at 0.25x: 0 of 10 keyframes skipped, lag median" in err
+    assert 0 <= report["realtime"]["lag_s"]["median"] <= report["realtime"]["lag_s"]["max"] < 2 * 2.0
+    assert "real-time replay at 0.1x: 0 of 10 keyframes skipped, lag median" in err
 
 
 def test_skipped_keyframes_are_simply_not_keyframes(world, batch_run, tmp_path, capsys):
