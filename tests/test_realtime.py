@@ -82,7 +82,7 @@ def test_the_player_offers_each_keyframe_at_its_stamp_over_the_rate():
     seen: list[tuple[int, float]] = []
     slot: NewestSlot = NewestSlot(4, lambda item: None)
     start = time.perf_counter()
-    replay.play(list(stamps), lambda i: f"frame {i}", slot)
+    replay.play(list(stamps), lambda i: f"frame {i}", slot, skip=lambda i: None)
     while (item := slot.take()) is not None:
         seen.append(item)
     assert [i for i, _ in seen] == [0, 1, 2, 3] and seen[2][1] == "frame 2"
@@ -96,7 +96,7 @@ def test_a_slow_consumer_skips_keyframes_and_the_lag_stays_bounded():
     replay = Replay(stamps, RealtimeOptions(rate=1.0, depth=1))
     skipped: list[int] = []
     slot: NewestSlot = NewestSlot(1, lambda item: replay.dropped(item[0], skipped.append))
-    player = threading.Thread(target=replay.play, args=(list(stamps), lambda i: i, slot))
+    player = threading.Thread(target=replay.play, args=(list(stamps), lambda i: i, slot, skipped.append))
     player.start()
     while (item := slot.take()) is not None:
         time.sleep(0.05)
@@ -107,6 +107,25 @@ def test_a_slow_consumer_skips_keyframes_and_the_lag_stays_bounded():
     assert 59 in replay.estimated  # the last keyframe is never replaced
     # never more than the one in work and the one waiting: the lag is about two consumer steps, not the recording
     assert summary["lag_s"]["max"] < 0.5 and "skipped (the pipeline fell behind)" in notice(summary)
+
+
+def test_a_reader_slower_than_the_pace_skips_keyframes_unread_and_keeps_the_schedule():
+    stamps = {i: 0.02 * i for i in range(30)}  # 50 Hz, each read takes 50 ms
+    replay = Replay(stamps, RealtimeOptions(rate=1.0, depth=2))
+    read: list[int] = []
+    unread: list[int] = []
+    slot: NewestSlot = NewestSlot(30, lambda item: None)  # nothing taken: only the player skips here
+
+    def slow_read(i: int) -> int:
+        time.sleep(0.05)
+        read.append(i)
+        return i
+
+    replay.play(list(stamps), slow_read, slot, unread.append)
+    assert sorted(read + unread) == list(range(30)) and 29 in read and len(read) < 20
+    assert sorted(replay.skipped) == unread and sorted(replay.available) == read
+    late = [time.perf_counter() - replay.due(29)]  # the player ends near the recording's end, not 30 reads later
+    assert late[0] < 0.5
 
 
 def test_bad_realtime_options_are_one_line_errors(world, tmp_path, capsys):

@@ -2,8 +2,8 @@
 falls behind.
 
 Keyframe i becomes available at t0 + (stamp_i - first stamp) / rate on the wall clock (rate 2 = twice real
-speed). The player reads each keyframe ahead of its moment (decoding is the sensor's work), waits for the moment
-and offers it to a slot of `depth` keyframes; a keyframe that finds the slot full replaces the oldest one
+speed). The player reads each keyframe ahead of its moment (decoding is the sensor's work; one whose successor is
+already due is passed over unread), waits for the moment and offers it to a slot of `depth` keyframes; a keyframe that finds the slot full replaces the oldest one
 waiting there, which is skipped: it is simply not a keyframe of this run (the odometry between the kept ones
 composes). Nothing queues without bound, so the lag (availability -> the back end's estimate) stays near the
 time of the slowest stage however long the recording is.
@@ -84,11 +84,16 @@ class Replay:
         assert self._t0 is not None
         return self._t0 + (self._stamps[index] - self._first) / self.options.rate
 
-    def play(self, frames: list[int], read: Callable[[int], Any], slot: NewestSlot) -> None:
-        """Offer every keyframe, as (index, frame), to `slot` at its moment (the player thread)."""
+    def play(self, frames: list[int], read: Callable[[int], Any], slot: NewestSlot, skip: Callable[[int], None]) -> None:
+        """Offer every keyframe, as (index, frame), to `slot` at its moment (the player thread). One whose
+        successor is already due when its turn to be read comes is skipped unread (`skip(index)`): reading slower
+        than the recording's pace must not make the player itself fall ever further behind."""
         self._t0 = self._clock()
         try:
-            for index in frames:
+            for index, after in zip(frames, frames[1:] + [None]):
+                if after is not None and self._clock() >= self.due(after):
+                    self.dropped(index, skip)
+                    continue
                 frame = read(index)
                 wait = self.due(index) - self._clock()
                 if wait > 0 and self.stopped.wait(wait):

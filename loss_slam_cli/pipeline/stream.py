@@ -149,7 +149,7 @@ def _encode_offered(plan: Any, encoder: Any, slot: NewestSlot, handoff: FrameHan
 
 def _play(replay: Replay, frames: list[int], sequence: Any, slot: NewestSlot, handoff: FrameHandoff) -> None:
     try:
-        replay.play(frames, sequence.__getitem__, slot)
+        replay.play(frames, sequence.__getitem__, slot, handoff.skip)
     except BaseException as exc:  # a frame that cannot be read ends the run, in the main thread
         handoff.fail(exc)
 
