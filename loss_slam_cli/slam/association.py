@@ -12,6 +12,7 @@ For one keyframe (its pose predicted from the last estimate and the odometry ste
 Hypothesis weights are the measurement likelihoods N(r; 0, C), normalised over the detection's hypotheses.
 Within one keyframe a landmark explains at most one detection: landmarks are given greedily to the
 detection they fit best (smallest D^2 first) and removed from the other detections' hypotheses.
+With a `trace`, gate_frame also says what each gate did to each candidate (for associations.jsonl).
 """
 
 from __future__ import annotations
@@ -38,6 +39,16 @@ class Hypothesis:
     d2: float
     log_likelihood: float
     weight: float = 1.0
+
+
+@dataclass
+class Candidate:
+    """One landmark within the search radius of a detection, and the gate that stopped it (if any)."""
+
+    landmark: int
+    outcome: str  # accepted | latent | mahalanobis (| same_frame, set by the back end after exclusive_assignment)
+    cosine: float | None = None  # None with geometric_only
+    d2: float | None = None  # None when the latent gate stopped it
 
 
 @dataclass(frozen=True)
@@ -107,22 +118,31 @@ def gate_frame(
     params: GateParams,
     noise: MeasurementNoise,
     counts: GateCounts,
+    trace: list[list[Candidate]] | None = None,
 ) -> list[list[Hypothesis]]:
     """Hypotheses (best first, weights normalised) for each detection seen from the predicted `pose`.
 
     `pose` = estimate of X(previous) * delta; `step_covariance` is the odometry step's 6x6 covariance.
+    `trace`, when given, receives one list per detection: every candidate in the radius and its outcome.
     """
     candidates: list[list[int]] = []
+    traced: list[dict[int, Candidate]] = []
     for det in detections:
         world = np.asarray(pose.transformFrom(np.asarray(det.point, dtype=float)))
         ids = landmarks.grid.query(world, params.search_radius)
         counts.in_radius += len(ids)
+        seen = {j: Candidate(j, "accepted") for j in ids}
         if ids and not params.geometric_only:
             cos = landmarks.latents(ids) @ np.asarray(det.latent, dtype=float)
             keep = cos > params.alpha
             counts.rejected_latent += int(len(ids) - keep.sum())
+            for j, c, k in zip(ids, cos, keep):
+                seen[j].cosine, seen[j].outcome = float(c), ("accepted" if k else "latent")
             ids = [j for j, k in zip(ids, keep) if k]
         candidates.append(ids)
+        traced.append(seen)
+    if trace is not None:
+        trace.extend(list(seen.values()) for seen in traced)
     union = sorted({j for ids in candidates for j in ids})
     if not union:
         return [[] for _ in detections]
@@ -137,7 +157,7 @@ def gate_frame(
         values.insert(landmark_key(j), position)
     d2_max = params.d2_max
     out = []
-    for det, ids in zip(detections, candidates):
+    for det, ids, seen in zip(detections, candidates, traced):
         hyps = []
         for j in ids:
             A, b = bearing_range_factor(xk, landmark_key(j), det.bearing, det.range, noise).linearize(values).jacobian()
@@ -145,7 +165,9 @@ def gate_frame(
             AxS = Ax @ S_xl[j] @ Al.T
             C = Ax @ S_xx @ Ax.T + AxS + AxS.T + Al @ S_ll[j] @ Al.T + np.eye(3)
             d2 = float(b @ np.linalg.solve(C, b))
+            seen[j].d2 = d2
             if d2 >= d2_max:
+                seen[j].outcome = "mahalanobis"
                 counts.rejected_mahalanobis += 1
                 continue
             _, logdet = np.linalg.slogdet(C)

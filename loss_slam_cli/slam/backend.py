@@ -24,6 +24,7 @@ Per keyframe:
 The detection's latent is folded into its best landmark's running mean. `finish()` re-assigns mixture
 observations to their best component at the final estimate (for the map's bookkeeping and DA quality);
 its landmarks are the confirmed ones (the map); the others are counted in `SlamResult.lifecycle`.
+Every decision is also kept by an AssociationLog (association_log.py): `SlamResult.associations`.
 
 The back end knows nothing of files, datasets or progress: `pipeline/` runs it over a recording.
 """
@@ -40,7 +41,8 @@ import numpy as np
 
 from loss_slam_cli.detections import Detection
 from loss_slam_cli.errors import UsageError
-from loss_slam_cli.slam.association import GateCounts, GateParams, exclusive_assignment, gate_frame
+from loss_slam_cli.slam.association import Candidate, GateCounts, GateParams, exclusive_assignment, gate_frame
+from loss_slam_cli.slam.association_log import AssociationLog, AssociationRecord
 from loss_slam_cli.slam.factors import MixtureComponents, bearing_range_factor, em_factor, max_mixture_factor
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key, pose_key
 from loss_slam_cli.slam.landmark_map import CONFIRMED, DISCARDED, MERGED, TENTATIVE, LandmarkMap
@@ -145,6 +147,7 @@ class SlamResult:
     merge_counts: dict[str, int] = field(default_factory=dict)  # pairs tested and rejected by each test
     landmark_status: list[str] = field(default_factory=list)  # per landmark id: confirmed | tentative | discarded | merged
     skipped_keyframes: list[int] = field(default_factory=list)  # set by the caller: frames it did not add
+    associations: list[AssociationRecord] = field(default_factory=list)  # one per observation, final landmark ids
 
     @property
     def map_ids(self) -> set[int]:
@@ -185,6 +188,7 @@ class Backend:
         self._pose: gtsam.Pose3 | None = None  # estimate of the last keyframe
         self._prior = prior_model(params.prior_sigma)
         self._mixture = {"mm": max_mixture_factor, "em": em_factor}.get(params.backend)
+        self._log = AssociationLog(params.backend if self._mixture is not None else None)
 
     def __len__(self) -> int:
         return len(self._stamps)
@@ -265,8 +269,9 @@ class Backend:
         if not dets:
             return []
         params, graph, lmap = self.params, self._graph, self._map
+        trace: list[list[Candidate]] = []
         if i > 0 and len(lmap.grid):
-            hyps = gate_frame(graph, i - 1, delta, np.diag(sigmas**2), pose, dets, lmap, params.gates, params.noise, self._counts)
+            hyps = gate_frame(graph, i - 1, delta, np.diag(sigmas**2), pose, dets, lmap, params.gates, params.noise, self._counts, trace)
         else:
             hyps = [[] for _ in dets]
         primary, remaining = exclusive_assignment(hyps, self._counts)
@@ -284,6 +289,7 @@ class Backend:
                     obs = self._observe(i, d, det, best, "single", {best: 1.0})
                 else:
                     obs = self._observe(i, d, det, best, "mixture", {h.landmark: h.weight for h in hyp})
+            self._log.decided(obs, trace[d] if trace else [], hyp)
             self._touched.add(best)
             decisions.append(obs)
         return decisions
@@ -434,4 +440,5 @@ class Backend:
             merges=list(self._merges),
             merge_counts=self._merge_counts.as_dict(),
             landmark_status=statuses,
+            associations=self._log.records(lmap.records, self._stamps, estimate),
         )
