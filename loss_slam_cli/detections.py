@@ -97,6 +97,12 @@ class FrameDetections:
     objects: list[Detection] = field(default_factory=list)
     image_size: tuple[int, int] = (0, 0)
     dropped_no_depth: int = 0
+    dropped_beyond_range: tuple[int, ...] = ()  # in memory only: file indices `keep_within_range` removed
+
+    def file_indices(self) -> list[int]:
+        """The index in the file's frame of each object held now (they keep their order)."""
+        dropped = set(self.dropped_beyond_range)
+        return [i for i in range(len(self.objects) + len(dropped)) if i not in dropped]
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -160,6 +166,15 @@ def read_detections(path: str | Path) -> DetectionsFile:
 def within_range(objects: Iterable[Detection], max_depth: float) -> list[Detection]:
     """The detections no farther than `max_depth` (beyond it depth is no reading: never a landmark)."""
     return [d for d in objects if d.range <= max_depth]
+
+
+def keep_within_range(frames: Iterable[FrameDetections], max_depth: float) -> None:
+    """`within_range` on every frame, in place; each frame remembers which of its file's objects it dropped."""
+    for f in frames:
+        kept = within_range(f.objects, max_depth)
+        if len(kept) < len(f.objects):
+            f.dropped_beyond_range = tuple(i for i, d in enumerate(f.objects) if d.range > max_depth)
+        f.objects[:] = kept
 
 
 def as_written(frame: FrameDetections) -> FrameDetections:

@@ -7,6 +7,7 @@
 Readers accept files written before units and frames were added to them.
 """
 
+from loss_slam_cli.formats.associations import AssociationsHeader, DetectionAssociation
 from loss_slam_cli.formats.detections import DetectionsHeader, FrameRecord
 from loss_slam_cli.formats.encoder_model import EncoderModelManifest
 from loss_slam_cli.formats.external_detections import ExternalDocument, ExternalFrameRecord, ExternalHeader
@@ -16,7 +17,7 @@ from loss_slam_cli.formats.report import SlamReport, report_document
 from loss_slam_cli.formats.validation import describe, parse, parse_json
 
 __all__ = [
-    "DetectionsHeader", "EncoderModelManifest", "ExternalDocument", "ExternalFrameRecord", "ExternalHeader",
+    "AssociationsHeader", "DetectionAssociation", "DetectionsHeader", "EncoderModelManifest", "ExternalDocument", "ExternalFrameRecord", "ExternalHeader",
     "FeatureManifest", "FrameRecord", "LandmarksDocument", "SlamReport", "describe", "landmarks_document",
     "parse", "parse_json", "report_document",
 ]

@@ -15,7 +15,8 @@ from typing import Any
 from pydantic import BaseModel
 
 from loss_slam_cli.atomic import write_text_atomic
-from loss_slam_cli.formats import detections, landmarks, report
+from loss_slam_cli.formats import associations, detections, landmarks, report
+from loss_slam_cli.formats.associations import AssociationsHeader, DetectionAssociation
 from loss_slam_cli.formats.config_sections import section_model
 from loss_slam_cli.formats.detections import DetectionsHeader, FrameRecord
 from loss_slam_cli.formats.encoder_model import EncoderModelManifest
@@ -90,6 +91,12 @@ def schemas() -> dict[str, dict[str, Any]]:
         "features-manifest": _document("features-manifest", FeatureManifest, "RUN/features/manifest.json, written by extract."),
         "landmarks": _document("landmarks", LandmarksDocument, "RUN/landmarks.json, written by slam."
                                 + _units(landmarks.UNITS, landmarks.COORDINATE_FRAMES)),
+        "associations": _lines(
+            "associations", "loss-slam/associations v1 (JSON Lines)",
+            "RUN/associations.jsonl, written by slam. Line 1 is a `header`, every next line a `detection`: what became "
+            "of one object of detections.jsonl (its landmark in landmarks.json, the gates, mixture weights)."
+            + _units(associations.UNITS, associations.COORDINATE_FRAMES),
+            header=AssociationsHeader, detection=DetectionAssociation),
         "slam-report": _document("slam-report", SlamReport, "RUN/report.json, written by slam (open-ended)."
                                    + _units(report.UNITS, report.COORDINATE_FRAMES)),
         "encoder-model": _document("encoder-model", EncoderModelManifest,

@@ -6,7 +6,7 @@
       features/                 extract: the feature store (feature_store.py)
       segments/                 segment: per-frame cache
       detections.jsonl          segment: open-set detections (detections.py); detections_closed_set.jsonl
-      trajectory.tum odometry.tum landmarks.json report.json map.png      slam's outputs
+      trajectory.tum odometry.tum landmarks.json associations.jsonl report.json map.png      slam's outputs
       map.mcap map.rrd          views (Foxglove, rerun)
       .lock                     held by the one process writing the run
 """
@@ -63,6 +63,10 @@ class RunLayout:
         return self.root / "landmarks.json"
 
     @property
+    def associations(self) -> Path:
+        return self.root / "associations.jsonl"
+
+    @property
     def report(self) -> Path:
         return self.root / "report.json"
 
@@ -83,7 +87,7 @@ class RunLayout:
         return self.root / ".lock"
 
     def slam_outputs(self) -> list[Path]:
-        return [self.trajectory, self.odometry, self.landmarks, self.report, self.map_png, self.map_mcap]
+        return [self.trajectory, self.odometry, self.landmarks, self.associations, self.report, self.map_png, self.map_mcap]
 
     def front_end_outputs(self) -> list[Path]:
         return [self.features, self.segments, self.detections, self.detections_closed_set]

@@ -3,6 +3,8 @@
     trajectory.tum   estimated T_world_cam at the kept keyframes (TUM, evo-readable)
     odometry.tum     the odometry the run used, at the same keyframes (compare the two with evo)
     landmarks.json   schema `loss-slam/landmarks` version 1 (below)
+    associations.jsonl  schema `loss-slam/associations` v1: each detection's landmark, gates, mixture weights
+                     (associations_file.py)
     report.json      schema `loss-slam/slam-report` version 1: speed, stage times, memory, counts, DA quality
     map.png          top view (views/map_png.py): paths, landmarks with 95 % ellipses, ground-truth objects
 
@@ -21,6 +23,8 @@ from typing import Any
 
 from loss_slam_cli import formats
 from loss_slam_cli.atomic import write_bytes_atomic
+from loss_slam_cli.detections import DetectionsFile
+from loss_slam_cli.pipeline.associations_file import associations_text
 from loss_slam_cli.pipeline.layout import RunLayout
 from loss_slam_cli.slam.backend import SlamResult
 from loss_slam_cli.trajectory import Trajectory, format_tum
@@ -76,19 +80,24 @@ def write_outputs(
     report: dict[str, Any],
     groundtruth: Trajectory | None = None,
     map_png: bool = True,
+    detections: tuple[DetectionsFile, Path] | None = None,
 ) -> dict[str, Path]:
     """Every output of a slam run as one transaction: each document is rendered in memory first (a failure there
     writes nothing), the previous report.json goes, the files are written atomically and report.json, which says
     `complete: true`, comes last: a run folder whose report.json is missing or older than its outputs is not
-    a finished run. map.png is drawn after it, as a view of the finished run."""
+    a finished run. map.png is drawn after it, as a view of the finished run. `detections` (the file the run read,
+    and its path) gives associations.jsonl; without it an earlier run's goes."""
     documents: dict[str, tuple[Path, bytes]] = {
         "trajectory": (layout.trajectory, format_tum(result.trajectory, header=header).encode()),
         "odometry": (layout.odometry, format_tum(result.odometry, header=f"{header}\nodometry used by the run, at the same keyframes").encode()),
         "landmarks": (layout.landmarks, (json.dumps(formats.landmarks_document(landmarks_document(result, latent_dim)), indent=1) + "\n").encode()),
     }
+    if detections is not None:
+        documents["associations"] = (layout.associations, associations_text(result, *detections).encode())
     report_bytes = (json.dumps(formats.report_document(report, complete=True), indent=2) + "\n").encode()
     layout.report.unlink(missing_ok=True)
     layout.map_png.unlink(missing_ok=True)  # an earlier run's
+    layout.associations.unlink(missing_ok=True)
     for path, data in documents.values():
         write_bytes_atomic(path, data)
     write_bytes_atomic(layout.report, report_bytes)

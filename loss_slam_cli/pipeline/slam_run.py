@@ -19,7 +19,7 @@ import numpy as np
 
 from loss_slam_cli import __version__
 from loss_slam_cli.config import Config, SlamConfig
-from loss_slam_cli.detections import DetectionsFile, read_detections, within_range
+from loss_slam_cli.detections import DetectionsFile, keep_within_range, read_detections
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.pipeline import preflight
 from loss_slam_cli.pipeline.accuracy import ape_summary
@@ -183,8 +183,7 @@ def prepare_run(
         detections = read_detections(det_path)
         if not detections.frames:
             raise InputError(det_path, "no frames in the detections file")
-        for f in detections.frames:  # beyond --max-depth is no reading, for given detections too
-            f.objects[:] = within_range(f.objects, cfg.dataset.max_depth)
+        keep_within_range(detections.frames, cfg.dataset.max_depth)  # beyond --max-depth is no reading, for given detections too
         odometry = _odometry(cfg, sequence, detections) if with_odometry else None
         focal = focal_length(cfg.slam, detections, sequence.K)
         groundtruth = sequence.groundtruth
@@ -271,7 +270,8 @@ def _write_run(dataset_path: Path, layout: RunLayout, cfg: Config, run: Finished
         f"loss-slam {__version__} slam: backend {backend_label(params)}, "
         f"odometry {odometry.label}, detections {run.detections_path}\nT_world_cam of the camera optical frame, t tx ty tz qx qy qz qw"
     )
-    paths = write_outputs(layout, result, run.detections.latent_dim, header, report, run.groundtruth, cfg.slam.map_png)
+    paths = write_outputs(layout, result, run.detections.latent_dim, header, report, run.groundtruth, cfg.slam.map_png,
+                          (run.detections, run.detections_path))
     return SlamRun(result, report, paths, dataset_format)
 
 

@@ -21,7 +21,7 @@ from typing import Any, Callable
 import numpy as np
 
 from loss_slam_cli.config import Config
-from loss_slam_cli.detections import DetectionsFile, FrameDetections, as_written, read_detections, within_range
+from loss_slam_cli.detections import DetectionsFile, FrameDetections, as_written, keep_within_range, read_detections, within_range
 from loss_slam_cli.errors import InputError
 from loss_slam_cli.feature_store import FeatureStore
 from loss_slam_cli.frame import Frame
@@ -191,6 +191,5 @@ def stream_front_and_back_end(
     plan.finish(time.perf_counter() - t0)
     result = back_end.finish()
     detections = read_detections(report.path)
-    for f in detections.frames:  # beyond --max-depth is no reading, as for the batch run
-        f.objects[:] = within_range(f.objects, cfg.dataset.max_depth)
+    keep_within_range(detections.frames, cfg.dataset.max_depth)  # beyond --max-depth is no reading, as for the batch run
     return report.path, detections, odometry, params, result, time.perf_counter() - t0
