@@ -24,7 +24,8 @@ def register(app: typer.Typer) -> None:
 
         rerun: paths over time, the camera with its keyframe image and boxes, landmarks with 95 % ellipsoids.
 
-        Also: each detection's association line, and the sim's ground-truth objects (README: what each view shows).
+        Also: each detection's association line (mixtures: one per component, with its weight), and the sim's
+        ground-truth objects (README: what each view shows).
 
         Examples:
 
@@ -38,7 +39,14 @@ def register(app: typer.Typer) -> None:
 
         from loss_slam_cli.errors import UsageError
 
+        from loss_slam_cli.views.run_folder import RunFolder
+        from loss_slam_cli.views.scene import RECONSTRUCTED_NOTICE
+
         console = Console()
+        if mcap or rrd is not None or spawn or not png:
+            for run in runs:
+                if not RunFolder(run).has_associations:
+                    Console(stderr=True).print(f"note: {run}: {RECONSTRUCTED_NOTICE}", highlight=False, soft_wrap=True)
         wants_rerun = rrd is not None or spawn or not (mcap or png)
         if len(runs) > 1 and (rrd is not None or spawn):
             raise UsageError("--rrd / --spawn take one RUN (several runs: one --png comparison, or one call per run)")

@@ -4,7 +4,9 @@ schemas (protobuf `foxglove.*`), so it opens in Foxglove as is.
 Topics (log time = the keyframe's stamp):
     /tf                  FrameTransforms   world -> camera (the estimated pose), one per keyframe
     /paths/estimate      PosesInFrame      the path so far, in `world` (also /paths/odometry, /paths/groundtruth)
-    /landmarks           SceneUpdate       landmarks seen so far: 95 % ellipsoids, id labels, association lines
+    /landmarks           SceneUpdate       landmarks seen so far: 95 % ellipsoids, id labels, association lines;
+                                           entity "mixtures": a line per max-mixture / EM component, its weight as
+                                           thickness, opacity, a text and the entity's metadata
     /objects             SceneUpdate       the sim's ground-truth objects (once)
     /camera/image        CompressedImage   the keyframe's image (JPEG), frame `camera`
     /camera/calibration  CameraCalibration its intrinsics
@@ -19,7 +21,7 @@ import numpy as np
 
 from loss_slam_cli.errors import UsageError
 from loss_slam_cli.views.run_folder import RunFolder
-from loss_slam_cli.views.scene import Scene, SceneKeyframe, build_scene, ellipsoid_axes
+from loss_slam_cli.views.scene import Scene, SceneKeyframe, build_scene, detection_label, ellipsoid_axes
 
 
 WORLD, CAMERA = "world", "camera"
@@ -130,7 +132,7 @@ class _Writer:
             x0, y0, x1, y1 = d.bbox
             corners = [m.Point2(x=float(x), y=float(y)) for x, y in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
             points.append(m.PointsAnnotation(timestamp=stamp, type=m.PointsAnnotationType.LineLoop, points=corners, outline_color=colour, thickness=2.0))
-            label = f"det {d.index} -> L{d.landmark}" if d.landmark is not None else f"det {d.index}"
+            label = detection_label(d)
             texts.append(
                 m.TextAnnotation(
                     timestamp=stamp, position=m.Point2(x=float(x0), y=float(max(y0 - 2, 0))), text=label, font_size=12.0,
@@ -174,7 +176,30 @@ class _Writer:
             points=[m.Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in points], color=m.Color(r=1.0, g=0.8, b=0.0, a=1.0),
         )
         entities.append(m.SceneEntity(timestamp=stamp, frame_id=WORLD, id="associations", lines=[line]))
+        entities.append(self._mixtures(kf, by_id, stamp))
         return m.SceneUpdate(entities=entities)
+
+    def _mixtures(self, kf: SceneKeyframe, by_id: dict, stamp):
+        """One line per max-mixture / EM component (the winner orange, the others blue, fainter and thinner as
+        their weight falls), a weight label at its middle, and `det i -> Lj` = weight in the metadata."""
+        m = self.m
+        lines, texts, metadata = [], [], []
+        for d in kf.detections:
+            for j, w in d.components if len(d.components) > 1 else ():
+                if j not in by_id:
+                    continue
+                a, b = d.world_point, by_id[j].position
+                colour = m.Color(r=1.0, g=0.5, b=0.05, a=1.0) if j == d.winner else m.Color(r=0.1, g=0.45, b=0.7, a=0.25 + 0.75 * w)
+                lines.append(m.LinePrimitive(
+                    type=m.LinePrimitiveLineType.LineStrip, pose=_pose(m, np.eye(4)), thickness=0.003 + 0.02 * w, scale_invariant=False,
+                    points=[m.Point3(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in (a, b)], color=colour,
+                ))
+                middle = np.eye(4)
+                middle[:3, 3] = (a + b) / 2
+                texts.append(m.TextPrimitive(pose=_pose(m, middle), billboard=True, font_size=11.0, scale_invariant=True,
+                                             color=colour, text=f"{w:.2f}"))
+                metadata.append(m.KeyValuePair(key=f"det {d.index} -> L{j}", value=f"{w:.6g}"))
+        return m.SceneEntity(timestamp=stamp, frame_id=WORLD, id="mixtures", lines=lines, texts=texts, metadata=metadata)
 
     def _objects(self, t: float):
         m = self.m

@@ -8,6 +8,8 @@ Entities (timelines `keyframe` and `time`, seconds):
     world/landmarks                                     points with ids (those seen so far)
     world/landmarks/ellipsoids                          95 % covariance ellipsoids (Ellipsoids3D)
     world/associations                                  a line from each detection's 3-D point to its landmark
+    world/associations/mixtures                         max-mixture / EM detections: one line per component, its
+                                                        weight as label, radius and colour (AnyValues: weight, ...)
     world/objects                                       the sim's ground-truth objects (Boxes3D, static)
 """
 
@@ -20,10 +22,11 @@ import numpy as np
 
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.views.run_folder import RunFolder
-from loss_slam_cli.views.scene import Scene, SceneKeyframe, build_scene, ellipsoid_axes
+from loss_slam_cli.views.scene import Scene, SceneKeyframe, build_scene, detection_label, ellipsoid_axes
 
 APPLICATION_ID = "loss-slam"
 MAX_PATH_UPDATES = 500  # growing paths are re-logged at most this often (long runs stay small)
+NO_LANDMARK = 65535  # class id (uint16) of a detection with no landmark on the map
 COLOURS = {"groundtruth": (150, 150, 150), "odometry": (255, 127, 14), "estimate": (31, 119, 180)}
 
 
@@ -78,14 +81,14 @@ def _camera(rec, rr, scene: Scene, kf: SceneKeyframe) -> None:
     if kf.jpeg is not None:
         rec.log("world/camera/image", rr.EncodedImage(contents=kf.jpeg, media_type="image/jpeg"))
     boxes = [d.bbox for d in kf.detections]
-    labels = [f"det {d.index} -> L{d.landmark}" if d.landmark is not None else f"det {d.index}" for d in kf.detections]
+    labels = [detection_label(d) for d in kf.detections]
     rec.log(
         "world/camera/image/detections",
         rr.Boxes2D(
             array=np.array(boxes, dtype=np.float64).reshape(-1, 4),
             array_format=rr.Box2DFormat.XYXY,
             labels=labels,
-            class_ids=[-1 if d.landmark is None else d.landmark for d in kf.detections],
+            class_ids=[NO_LANDMARK if d.landmark is None else d.landmark for d in kf.detections],
         ),
     )
 
@@ -111,6 +114,23 @@ def _landmarks(rec, rr, scene: Scene, kf: SceneKeyframe, seen: dict[int, int]) -
     lines = [[d.world_point, by_id[d.landmark].position] for d in kf.detections if d.landmark in by_id]
     labels = [f"det {d.index} -> L{d.landmark}" for d in kf.detections if d.landmark in by_id]
     rec.log("world/associations", rr.LineStrips3D(np.array(lines).reshape(-1, 2, 3), labels=labels, radii=[0.005]))
+    _mixtures(rec, rr, kf, by_id)
+
+
+def _mixtures(rec, rr, kf: SceneKeyframe, by_id: dict) -> None:
+    """One line per mixture component, thicker and more opaque with its weight; the winner orange, the others blue."""
+    parts = [(d, j, w) for d in kf.detections if len(d.components) > 1 for j, w in d.components if j in by_id]
+    if not parts:  # none in this keyframe: the last keyframe's lines and weights go
+        rec.log("world/associations/mixtures", rr.Clear(recursive=False))
+        return
+    strips = np.array([[d.world_point, by_id[j].position] for d, j, _ in parts]).reshape(-1, 2, 3)
+    colours = [(255, 127, 14, 255) if j == d.winner else (31, 119, 180, int(60 + 195 * w)) for d, j, w in parts]
+    rec.log(
+        "world/associations/mixtures",
+        rr.LineStrips3D(strips, labels=[f"det {d.index} L{j} w={w:.3f}" for d, j, w in parts],
+                        radii=[0.002 + 0.01 * w for _, _, w in parts], colors=np.array(colours, dtype=np.uint8).reshape(-1, 4)),
+        rr.AnyValues(detection=[d.index for d, _, _ in parts], landmark=[j for _, j, _ in parts], weight=[w for _, _, w in parts]),
+    )
 
 
 def log_scene(rec, scene: Scene) -> None:

@@ -1,5 +1,6 @@
-"""A finished `slam` run folder, read for the views: trajectories, landmarks, detections, and what the
-dataset (named in report.json) adds: ground truth, the sim's objects, keyframe images.
+"""A finished `slam` run folder, read for the views: trajectories, landmarks, detections, the back end's
+associations (associations.jsonl; runs made before it have none), and what the dataset (named in report.json)
+adds: ground truth, the sim's objects, keyframe images.
 
 Only files are read; no stage is imported. Missing optional parts (no report yet, no dataset, no
 objects.json) come back as None; a missing trajectory or a malformed file is an InputError.
@@ -18,6 +19,9 @@ import numpy as np
 
 from loss_slam_cli.detections import DetectionsFile, read_detections
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.formats.associations import SCHEMA as ASSOCIATIONS_SCHEMA
+from loss_slam_cli.formats.associations import AssociationsHeader, DetectionAssociation
+from loss_slam_cli.formats.validation import parse, parse_json
 from loss_slam_cli.input_files import read_text
 from loss_slam_cli.pipeline.layout import RunLayout
 from loss_slam_cli.trajectory import Trajectory, read_tum
@@ -32,6 +36,19 @@ class Landmark:
     covariance: np.ndarray  # (3,3) m^2
     frames: tuple[int, ...]  # frame_index of the keyframes that observed it
     gt_object_id: int | None = None
+
+
+@dataclass(frozen=True)
+class Association:
+    """One detection's line of associations.jsonl, as the views draw it."""
+
+    decision: str  # associated | new_landmark | rejected
+    landmark: int | None  # final id (in landmarks.json when on_map)
+    on_map: bool
+    status: str | None  # confirmed | tentative | discarded; None: rejected
+    components: tuple[tuple[int, float, bool], ...] = ()  # mixtures: (landmark, weight, on the map)
+    winner: int | None = None
+    rejected_by: str | None = None
 
 
 @dataclass(frozen=True)
@@ -73,6 +90,20 @@ def _landmark(item: dict[str, Any], path: Path) -> Landmark:
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(path, f"landmark {item.get('id', '?')}: missing or malformed {exc}") from None
+
+
+def read_associations(path: Path) -> dict[tuple[int, int], Association]:
+    """associations.jsonl -> {(frame_index, detection index): Association}; a malformed line is an InputError."""
+    lines = [(n, ln) for n, ln in enumerate(read_text(path).splitlines(), start=1) if ln.strip()]
+    if not lines or (parse_json(lines[0][1], path, "line 1") or {}).get("schema") != ASSOCIATIONS_SCHEMA:
+        raise InputError(path, f"line 1: not a {ASSOCIATIONS_SCHEMA} header")
+    parse(AssociationsHeader, parse_json(lines[0][1], path, "line 1"), path, "line 1")
+    out = {}
+    for n, line in lines[1:]:
+        r = parse(DetectionAssociation, parse_json(line, path, f"line {n}"), path, f"line {n}")
+        components = tuple((c.landmark, c.weight, c.landmark_status == "confirmed") for c in r.components)
+        out[(r.frame_index, r.detection)] = Association(r.decision, r.landmark, r.on_map, r.landmark_status, components, r.winner, r.rejected_by)
+    return out
 
 
 def read_objects(path: Path) -> list[GroundTruthObject]:
@@ -121,6 +152,17 @@ class RunFolder:
             return []
         document = _json(path)
         return [_landmark(item, path) for item in document.get("landmarks", [])]
+
+    @cached_property
+    def associations(self) -> dict[tuple[int, int], Association] | None:
+        """What the back end decided for each detection, or None for a run made before slam wrote it (or while
+        slam is writing this one: a file older than trajectory.tum is an earlier run's)."""
+        return read_associations(self.layout.associations) if self.has_associations else None
+
+    @property
+    def has_associations(self) -> bool:
+        path = self.layout.associations
+        return path.is_file() and path.stat().st_mtime >= self.layout.trajectory.stat().st_mtime
 
     @cached_property
     def report(self) -> dict[str, Any] | None:

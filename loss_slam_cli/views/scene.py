@@ -1,10 +1,11 @@
 """What the interactive views (rerun, Foxglove) show of a run, gathered once from its folder.
 
 Per keyframe: the estimated camera pose, the keyframe's image (JPEG, from the dataset where it can be
-opened), its detections with their box, world point and association. The run folder records which
-keyframes observed each landmark (landmarks.json "frames"), not which detection of the keyframe it was;
-a detection is drawn associated to the nearest landmark that observed its keyframe (each landmark once per
-keyframe, nearest pairs first), which is the association for every keyframe where the landmarks are apart.
+opened), its detections with their box, world point and association. The association is the back end's own
+(associations.jsonl: the landmark, or for a max-mixture / EM factor every component with its weight). A run
+folder made before slam wrote that file records only which keyframes observed each landmark (landmarks.json
+"frames"); there a detection is drawn associated to the nearest landmark that observed its keyframe (each
+landmark once per keyframe, nearest pairs first), and `Scene.associations` says "reconstructed".
 """
 
 from __future__ import annotations
@@ -18,6 +19,9 @@ from loss_slam_cli.trajectory import Trajectory
 from loss_slam_cli.views.frames import groundtruth_to_run, transform_points
 from loss_slam_cli.views.run_folder import GroundTruthObject, Landmark, RunFolder
 
+RECORDED, RECONSTRUCTED = "recorded", "reconstructed"
+RECONSTRUCTED_NOTICE = ("no associations.jsonl (a run made before slam wrote it): each detection is drawn to the nearest "
+                        "landmark that observed its keyframe, and mixture weights are not shown")
 STAMP_TOLERANCE = 1e-4  # s, a detection frame's stamp vs a keyframe's
 CHI2_3D_95 = 7.814727903251178  # 95 % of a 3-D Gaussian: ellipsoid half-axes sqrt(7.81 * eigenvalue)
 
@@ -28,8 +32,11 @@ class SceneDetection:
     bbox: tuple[int, int, int, int]  # x0, y0, x1, y1 pixels
     pixel: tuple[float, float]
     world_point: np.ndarray  # (3,) the detection's 3-D point in the run's frame
-    landmark: int | None  # the landmark it is drawn associated to
+    landmark: int | None  # the landmark on the map it is drawn associated to
     gt_object_id: int | None = None
+    note: str = ""  # why it has no landmark on the map: "new landmark, tentative", "rejected (max_depth)", ...
+    components: tuple[tuple[int, float], ...] = ()  # mixture components on the map: (landmark, weight)
+    winner: int | None = None  # mixtures: the component the back end ranks first
 
 
 @dataclass(frozen=True)
@@ -54,11 +61,20 @@ class Scene:
     keyframes: list[SceneKeyframe]
     K: np.ndarray | None  # 3x3 intrinsics of the keyframe images
     gravity_up: np.ndarray | None
+    associations: str = RECORDED  # RECORDED (associations.jsonl) | RECONSTRUCTED (an older run folder)
 
     def first_seen(self, landmark: Landmark) -> float:
         """Stamp of the first keyframe that observed the landmark (the run's first stamp if unknown)."""
         stamps = [k.timestamp for k in self.keyframes if k.frame_index in set(landmark.frames)]
         return min(stamps) if stamps else float(self.trajectory.timestamps[0])
+
+
+def detection_label(d: SceneDetection) -> str:
+    """"det 2 -> L5", "det 2 -> L5 (L5 0.97, L4 0.03)" for a mixture, "det 2: L9 tentative" off the map."""
+    if d.landmark is None:
+        return f"det {d.index}: {d.note}" if d.note else f"det {d.index}"
+    mixture = f" ({', '.join(f'L{j} {w:.2f}' for j, w in d.components)})" if len(d.components) > 1 else ""
+    return f"det {d.index} -> L{d.landmark}{mixture}"
 
 
 def ellipsoid_axes(covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -119,13 +135,7 @@ def build_scene(run: RunFolder, images: bool = True) -> Scene:
         frame = by_stamp.get(round(t / STAMP_TOLERANCE))
         dets: list[SceneDetection] = []
         if frame is not None and frame.objects:
-            points = transform_points(pose, np.array([d.point for d in frame.objects]))
-            observing = [lm for lm in run.landmarks if frame.frame_index in lm.frames]
-            ids = associate(points, observing)
-            dets = [
-                SceneDetection(i, tuple(int(v) for v in d.bbox), (float(d.pixel[0]), float(d.pixel[1])), points[i], ids[i], d.gt_object_id)
-                for i, d in enumerate(frame.objects)
-            ]
+            dets = _detections(run, frame, pose)
         size = tuple(frame.image_size) if frame is not None and frame.image_size[0] else None
         keyframes.append(SceneKeyframe(k, float(t), None if frame is None else frame.frame_index, pose, dets, None, size))
     K = None
@@ -134,7 +144,27 @@ def build_scene(run: RunFolder, images: bool = True) -> Scene:
         K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     if images and run.dataset is not None:
         keyframes, K = _with_images(run, keyframes, K)
-    return Scene(run.name, trajectory, run.odometry, mapped_gt, run.landmarks, objects, keyframes, K, gravity)
+    return Scene(run.name, trajectory, run.odometry, mapped_gt, run.landmarks, objects, keyframes, K, gravity,
+                 RECONSTRUCTED if run.associations is None else RECORDED)
+
+
+def _detections(run: RunFolder, frame, pose: np.ndarray) -> list[SceneDetection]:
+    points = transform_points(pose, np.array([d.point for d in frame.objects]))
+    boxes = [(tuple(int(v) for v in d.bbox), (float(d.pixel[0]), float(d.pixel[1]))) for d in frame.objects]
+    recorded = run.associations
+    if recorded is None:
+        ids = associate(points, [lm for lm in run.landmarks if frame.frame_index in lm.frames])
+        return [SceneDetection(i, *boxes[i], points[i], ids[i], d.gt_object_id) for i, d in enumerate(frame.objects)]
+    out = []
+    for i, d in enumerate(frame.objects):
+        a = recorded.get((frame.frame_index, i))
+        if a is None:
+            out.append(SceneDetection(i, *boxes[i], points[i], None, d.gt_object_id, "not in associations.jsonl"))
+            continue
+        note = "" if a.on_map else (f"rejected ({a.rejected_by})" if a.decision == "rejected" else f"L{a.landmark} {a.status}")
+        components = tuple((j, w) for j, w, on_map in a.components if on_map)
+        out.append(SceneDetection(i, *boxes[i], points[i], a.landmark if a.on_map else None, d.gt_object_id, note, components, a.winner))
+    return out
 
 
 def _with_images(run: RunFolder, keyframes: list[SceneKeyframe], K: np.ndarray | None):
