@@ -70,7 +70,7 @@ def bag(world, tmp_path_factory):
 
 def outputs(run) -> dict[str, bytes]:
     """The outputs, with the run folder's own path (named in headers) replaced."""
-    names = ("trajectory.tum", "odometry.tum", "landmarks.json", "detections.jsonl")
+    names = ("trajectory.tum", "odometry.tum", "landmarks.json", "associations.jsonl", "detections.jsonl")
     return {name: (run / name).read_bytes().replace(str(run).encode(), b"RUN") for name in names}
 
 

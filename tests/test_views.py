@@ -100,9 +100,16 @@ def test_rrd_reads_back_with_rerun_and_holds_the_run(run, tmp_path, capsys):
     lines = [strip for r in rows["/world/associations"] for strip in (r["LineStrips3D:strips"] or [])]
     # every oracle detection is drawn to its landmark, except those of landmarks that never confirmed (not on the map)
     assert len(lines) == n_detections - report["da_quality"]["detections_off_map"]
-    positions = np.array([lm["position"] for lm in landmarks])
-    for strip in lines:  # each line ends on a landmark
-        assert np.min(np.linalg.norm(positions - np.array(strip[1]), axis=1)) < 1e-5
+    # ... the landmark the back end chose (associations.jsonl), drawn at its position in landmarks.json
+    recorded = [json.loads(line) for line in (run / "associations.jsonl").read_text().splitlines()[1:]]
+    chosen = {(a["keyframe"], a["detection"]): a["landmark"] for a in recorded if a["on_map"]}
+    drawn = {}
+    for r in rows["/world/associations"]:
+        for strip, label in zip(r["LineStrips3D:strips"] or [], r["LineStrips3D:labels"] or []):
+            det, landmark = label.removeprefix("det ").split(" -> L")
+            drawn[(r["keyframe"], int(det))] = int(landmark)
+            assert np.allclose(strip[1], by_id[int(landmark)]["position"], atol=1e-5)
+    assert drawn == chosen
     [boxes3d] = rows["/world/objects"]
     assert len(boxes3d["Boxes3D:labels"]) == len(objects)
 

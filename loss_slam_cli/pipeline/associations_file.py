@@ -1,4 +1,5 @@
 """RUN/associations.jsonl: the back end's decision for every detection of the detections file the run read.
+Every line has every key (null where it does not apply), so a script can read the file as one table.
 
 Schema `loss-slam/associations` v1 (formats/associations.py). One line per object of detections.jsonl, in its
 order: the keyframes' detections as the back end's AssociationLog recorded them (indices mapped back to the
@@ -31,7 +32,7 @@ def _g(x: float | None) -> float | None:
 def _decided(r: AssociationRecord, file_index: int) -> dict[str, Any]:
     return {
         "frame_index": r.frame_index, "timestamp": r.timestamp, "detection": file_index, "keyframe": r.keyframe,
-        "decision": r.decision, "landmark": r.landmark, "landmark_status": r.status, "on_map": r.status == CONFIRMED,
+        "decision": r.decision, "rejected_by": None, "landmark": r.landmark, "landmark_status": r.status, "on_map": r.status == CONFIRMED,
         "decided_landmark": r.decided_landmark, "factor": r.factor, "gt_object_id": r.gt_object_id,
         "candidates": [
             {"landmark": c.landmark, "decided_landmark": c.decided_landmark, "landmark_status": c.status, "outcome": c.outcome,
@@ -46,7 +47,8 @@ def _decided(r: AssociationRecord, file_index: int) -> dict[str, Any]:
 
 def _rejected(frame: FrameDetections, file_index: int, keyframe: int | None, why: str, gt: int | None) -> dict[str, Any]:
     return {"frame_index": frame.frame_index, "timestamp": frame.timestamp, "detection": file_index, "keyframe": keyframe,
-            "decision": "rejected", "rejected_by": why, "gt_object_id": gt}
+            "decision": "rejected", "rejected_by": why, "landmark": None, "landmark_status": None, "on_map": False,
+            "decided_landmark": None, "factor": None, "gt_object_id": gt, "candidates": [], "components": [], "winner": None}
 
 
 def _frame_lines(frame: FrameDetections, keyframe: int | None, records: list[AssociationRecord]) -> list[dict[str, Any]]:
