@@ -75,6 +75,9 @@ def test_feature_manifest_landmarks_and_report_validate(run):
     assert landmarks["landmarks"] and _errors(validator("landmarks"), landmarks) == []
     report = json.loads((run_dir / "report.json").read_text())
     assert _errors(validator("slam-report"), report) == []
+    lines = [json.loads(line) for line in (run_dir / "associations.jsonl").read_text().splitlines()]
+    assert len(lines) > 1 and lines[0]["units"]["timestamp"] == "s"
+    assert all(_errors(validator("associations"), line) == [] for line in lines)
     # the writing side the pipeline calls: units and frames added, still valid
     explained = formats.landmarks_document(landmarks)
     assert explained["units"]["position"] == "m" and _errors(validator("landmarks"), explained) == []
