@@ -162,7 +162,7 @@ def _detections(run: RunFolder, frame, pose: np.ndarray) -> list[SceneDetection]
             out.append(SceneDetection(i, *boxes[i], points[i], None, d.gt_object_id, "not in associations.jsonl"))
             continue
         note = "" if a.on_map else (f"rejected ({a.rejected_by})" if a.decision == "rejected" else f"L{a.landmark} {a.status}")
-        components = tuple((j, w) for j, w, on_map in a.components if on_map)
+        components = tuple((j, w) for j, w, on_map in a.components if on_map) if a.on_map else ()
         out.append(SceneDetection(i, *boxes[i], points[i], a.landmark if a.on_map else None, d.gt_object_id, note, components, a.winner))
     return out
 
