@@ -242,3 +242,18 @@ def test_a_run_folder_without_associations_is_reconstructed_with_a_notice(ambigu
     scene = build_scene(RunFolder(old), images=False)
     assert scene.associations == RECONSTRUCTED and any(d.landmark is not None for kf in scene.keyframes for d in kf.detections)
     assert not any(d.components for kf in scene.keyframes for d in kf.detections)
+
+
+def test_a_malformed_associations_file_is_one_line_naming_it(ambiguous, tmp_path, capsys):
+    import shutil
+
+    _, run_dir = ambiguous
+    broken = tmp_path / "broken"
+    shutil.copytree(run_dir, broken)
+    lines = (broken / "associations.jsonl").read_text().splitlines()
+    lines[2] = lines[2].replace('"decision":"', '"decision":"maybe_')
+    (broken / "associations.jsonl").write_text("\n".join(lines) + "\n")
+    code, _, err = run_cli(capsys, "view", broken, "--mcap", "--no-images")
+    assert code == 1 and len(err.strip().splitlines()) == 1
+    assert "associations.jsonl" in err and "line 3" in err and "decision" in err
+    assert not (broken / ".map.mcap.partial").exists()

@@ -38,18 +38,16 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
 
         from loss_slam_cli.errors import UsageError
-
         from loss_slam_cli.views.run_folder import RunFolder
         from loss_slam_cli.views.scene import RECONSTRUCTED_NOTICE
 
         console = Console()
-        if mcap or rrd is not None or spawn or not png:
-            for run in runs:
-                if not RunFolder(run).has_associations:
-                    Console(stderr=True).print(f"note: {run}: {RECONSTRUCTED_NOTICE}", highlight=False, soft_wrap=True)
         wants_rerun = rrd is not None or spawn or not (mcap or png)
         if len(runs) > 1 and (rrd is not None or spawn):
             raise UsageError("--rrd / --spawn take one RUN (several runs: one --png comparison, or one call per run)")
+        for run in runs if mcap or wants_rerun else ():
+            if not RunFolder(run).has_associations:
+                Console(stderr=True).print(f"note: {run}: {RECONSTRUCTED_NOTICE}", highlight=False, soft_wrap=True)
         if png:
             from loss_slam_cli.views.map_png import write_map_pngs
 

@@ -95,9 +95,10 @@ def _landmark(item: dict[str, Any], path: Path) -> Landmark:
 def read_associations(path: Path) -> dict[tuple[int, int], Association]:
     """associations.jsonl -> {(frame_index, detection index): Association}; a malformed line is an InputError."""
     lines = [(n, ln) for n, ln in enumerate(read_text(path).splitlines(), start=1) if ln.strip()]
-    if not lines or (parse_json(lines[0][1], path, "line 1") or {}).get("schema") != ASSOCIATIONS_SCHEMA:
+    header = parse_json(lines[0][1], path, "line 1") if lines else None
+    if not isinstance(header, dict) or header.get("schema") != ASSOCIATIONS_SCHEMA:
         raise InputError(path, f"line 1: not a {ASSOCIATIONS_SCHEMA} header")
-    parse(AssociationsHeader, parse_json(lines[0][1], path, "line 1"), path, "line 1")
+    parse(AssociationsHeader, header, path, "line 1")
     out = {}
     for n, line in lines[1:]:
         r = parse(DetectionAssociation, parse_json(line, path, f"line {n}"), path, f"line {n}")
