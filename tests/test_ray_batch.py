@@ -22,8 +22,8 @@ def test_batch_on_ray_matches_serial_and_skips_finished_recordings(worlds, tmp_p
     args = ("batch", *worlds, "--detections", "oracle", "--no-progress")
     r = main(*args, "--runs", tmp_path / "serial")
     assert r.returncode == 0, r.stderr
-    r = main(*args, "--runs", tmp_path / "ray", "--ray", "local")
-    assert r.returncode == 0, r.stderr
+    r = main("batch", "--ray", *worlds, "--detections", "oracle", "--no-progress", "--runs", tmp_path / "ray")
+    assert r.returncode == 0, r.stderr  # `--ray` alone, before the datasets: a local instance
     for w in ("w7", "w8"):
         assert (tmp_path / "ray" / w / "trajectory.tum").read_bytes() == (tmp_path / "serial" / w / "trajectory.tum").read_bytes()
     stamps = {w: (tmp_path / "ray" / w / BATCH_DONE).stat().st_mtime_ns for w in ("w7", "w8")}

@@ -50,7 +50,7 @@ def test_sweep_on_ray_is_byte_identical_to_serial_and_resumes(world, serial, tmp
     # A killed run: one cell never written, one half-written; the rerun computes those two only.
     (out / "cells" / "M1_s0_em.json").unlink()
     (out / "cells" / "M2_s0_ml.json").write_text('{"schema": "loss-slam/sweep-cell", "ke')
-    r = main("experiment", "noise-sweep", world, *SWEEP, "--out", out, "--ray", "local")
+    r = main("experiment", "noise-sweep", world, *SWEEP, "--out", out, "--ray")  # the flag alone: local
     assert r.returncode == 0, r.stderr
     assert (timings(out)["computed"], timings(out)["reused"]) == (2, 4)
     assert (out / "noise_sweep.json").read_bytes() == (serial / "noise_sweep.json").read_bytes()

@@ -8,12 +8,13 @@ from typing import List, Optional
 import typer
 
 from loss_slam_cli.commands.dataset_options import dataset_options
+from loss_slam_cli.commands.ray_option import RayFlagCommand
 from loss_slam_cli.config import DatasetConfig
 from loss_slam_cli.pipeline.distributed.session import RAY_HELP
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("batch")
+    @app.command("batch", cls=RayFlagCommand)
     @dataset_options
     def batch(
         ctx: typer.Context,
@@ -21,7 +22,7 @@ def register(app: typer.Typer) -> None:
         runs: Path = typer.Option(Path("runs"), "--runs", help="Folder of the run folders (RUNS/<dataset name>/)."),
         detections: Optional[str] = typer.Option(None, "--detections", help="oracle | a detections file. \\[default: each run's detections.jsonl via extract + segment]"),
         backend: Optional[str] = typer.Option(None, "--backend", help="ml | mm | em (default: [slam] backend)."),
-        ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS", help=RAY_HELP + " One task per recording."),
+        ray: Optional[str] = typer.Option(None, "--ray", metavar="[ADDRESS]", help=RAY_HELP + " One task per recording."),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
         dataset: DatasetConfig = None,  # type: ignore[assignment]
     ) -> None:

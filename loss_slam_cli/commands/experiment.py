@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from loss_slam_cli.commands.dataset_options import dataset_options
+from loss_slam_cli.commands.ray_option import RayFlagCommand
 from loss_slam_cli.config import DatasetConfig
 from loss_slam_cli.pipeline.distributed.session import RAY_HELP
 
@@ -17,7 +18,7 @@ experiment_app = typer.Typer(
 )
 
 
-@experiment_app.command("noise-sweep")
+@experiment_app.command("noise-sweep", cls=RayFlagCommand)
 @dataset_options
 def noise_sweep(
     ctx: typer.Context,
@@ -29,7 +30,7 @@ def noise_sweep(
     geometric_backend: str = typer.Option("em", "--geometric-backend", help="Back end of the geometric-only ablation."),
     detections: Optional[str] = typer.Option(None, "--detections", help="oracle | a detections file. \\[default: RUN/detections.jsonl via extract + segment]"),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
-    ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS", help=RAY_HELP + " One task per (multiplier, seed, variant)."),
+    ray: Optional[str] = typer.Option(None, "--ray", metavar="[ADDRESS]", help=RAY_HELP + " One task per (multiplier, seed, variant)."),
     dataset: DatasetConfig = None,  # type: ignore[assignment]
 ) -> None:
     """Run noisy odometry, geometric-only, ML, MM and EM at each odometry noise multiplier (several seeds),

@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from loss_slam_cli.commands.dataset_options import dataset_options
+from loss_slam_cli.commands.ray_option import RayFlagCommand
 from loss_slam_cli.commands.run_folder import RUN_PANEL, old_out_option, overwrite_option, run_option, settled_run
 from loss_slam_cli.config import DatasetConfig
 from loss_slam_cli.pipeline.distributed.session import RAY_HELP
@@ -27,7 +28,7 @@ def _heads(text: str | None) -> list[int] | None:
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("extract")
+    @app.command("extract", cls=RayFlagCommand)
     @dataset_options
     def extract(
         ctx: typer.Context,
@@ -51,7 +52,7 @@ def register(app: typer.Typer) -> None:
         dtype: Optional[str] = typer.Option(None, "--dtype", help="auto (default: bfloat16 where the hardware has it) | float32 | bfloat16.", rich_help_panel=RUN_PANEL),
         overwrite: bool = overwrite_option(),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar.", rich_help_panel=RUN_PANEL),
-        ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS", help=RAY_HELP + " Encoder actors (one per GPU with --device cuda, else one per torch-threads CPUs), frames in chunks; the same files.", rich_help_panel=RUN_PANEL),
+        ray: Optional[str] = typer.Option(None, "--ray", metavar="[ADDRESS]", help=RAY_HELP + " Encoder actors (one per GPU with --device cuda, else one per torch-threads CPUs), frames in chunks; the same files.", rich_help_panel=RUN_PANEL),
         dataset: DatasetConfig = None,  # type: ignore[assignment]
     ) -> None:
         """Encode every keyframe with a DINO ViT: key-facet patch descriptors and CLS-attention saliency,

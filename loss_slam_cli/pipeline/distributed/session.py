@@ -12,7 +12,7 @@ from loss_slam_cli.errors import UsageError
 
 INSTALL_HINT = "pip install 'loss-slam[ray]'"
 LOCAL = "local"
-RAY_HELP = "Run on Ray: local (a Ray instance on this machine, one worker per core), auto (the cluster this machine joined with `ray start`) or HOST:PORT of a cluster's head. Needs " + INSTALL_HINT + "."
+RAY_HELP = "Run on Ray: alone or local (a Ray instance on this machine, one worker per core), auto (the cluster this machine joined with `ray start`) or HOST:PORT of a cluster's head. Needs " + INSTALL_HINT + "."
 
 
 def require_ray(flag: str = "--ray") -> Any:
