@@ -11,7 +11,9 @@ Measured in one run (the machine is shared: the load average is recorded before 
 - extraction throughput: a random ViT-S/8 (DINO key layout) at load size 112, stride 8, float32, on MemorySource
   frames: one process vs Ray actors (each with this process's torch threads, so one actor per 2 cores here),
   frames/s and frames/s per actor; the feature files are checked equal byte for byte.
-The sim world uses seed 9413 (no test, default or other benchmark uses it).
+The sim world uses seed 9413 (no test, default or other benchmark uses it). Its length (`--frames`, default 240
+keyframes) sizes a unit: a sweep unit is one back end over the whole world, 1-2 s here, as in a real sweep; a world
+of 60 keyframes makes units of 0.2 s, where Ray's scheduling and the driver's own work are a larger share.
 """
 
 from __future__ import annotations
@@ -68,17 +70,19 @@ def bench_sweep(ray, inputs, units) -> dict:
         return [{k: v for k, v in vars(c).items() if k not in TIMING_FIELDS} for c in cells]
 
     serial, on_ray = {}, {}
-    t0 = time.perf_counter()
+    load_before = round(os.getloadavg()[0], 2)
+    t0, cpu0 = time.perf_counter(), time.process_time()
     with StageProgress("serial", len(units), enabled=False) as bar:
         run_serial(run_cell, inputs, units, str, serial.__setitem__, bar)
-    serial_s = time.perf_counter() - t0
+    serial_s, serial_cpu_s = time.perf_counter() - t0, time.process_time() - cpu0
     t0 = time.perf_counter()
     with StageProgress("ray", len(units), enabled=False) as bar:
         failures = run_on_ray(ray, run_cell, inputs, units, str, on_ray.__setitem__, bar)
     ray_s = time.perf_counter() - t0
     assert not failures, failures
     same = results([serial[u] for u in units]) == results([on_ray[u] for u in units])
-    return {"units": len(units), "serial_s": serial_s, "ray_s": ray_s, "speedup": serial_s / ray_s,
+    return {"units": len(units), "serial_s": serial_s, "serial_cpu_s": serial_cpu_s, "ray_s": ray_s,
+            "speedup": serial_s / ray_s, "load_average_1min_before": load_before,
             "cells_equal_to_serial": same, "median_unit_s": statistics.median(serial[u].seconds for u in units)}
 
 
@@ -127,15 +131,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--frames", type=int, default=240, help="keyframes of the sweep's world")
     args = parser.parse_args()
     import ray
 
     from loss_slam_cli.pipeline.experiment import sweep_units
 
-    doc = {"machine": machine_info(), "world_seed": WORLD_SEED}
+    doc = {"machine": machine_info(), "world_seed": WORLD_SEED, "frames": 30 if args.quick else args.frames}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        inputs = sweep_inputs(root, 30 if args.quick else 60)
+        inputs = sweep_inputs(root, 30 if args.quick else args.frames)
         units = sweep_units([1, 3] if args.quick else [1, 2, 3, 4], [0, 1], ["odometry", "ml", "mm", "em"])
         t0 = time.perf_counter()
         ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
