@@ -75,6 +75,7 @@ def test_feature_manifest_landmarks_and_report_validate(run):
     assert landmarks["landmarks"] and _errors(validator("landmarks"), landmarks) == []
     report = json.loads((run_dir / "report.json").read_text())
     assert _errors(validator("slam-report"), report) == []
+    assert _errors(validator("run"), json.loads((run_dir / "run.json").read_text())) == []
     # the writing side the pipeline calls: units and frames added, still valid
     explained = formats.landmarks_document(landmarks)
     assert explained["units"]["position"] == "m" and _errors(validator("landmarks"), explained) == []

@@ -23,6 +23,7 @@ from loss_slam_cli.formats.external_detections import ExternalDocument, External
 from loss_slam_cli.formats.features import FeatureManifest
 from loss_slam_cli.formats.landmarks import LandmarksDocument
 from loss_slam_cli.formats.report import SlamReport
+from loss_slam_cli.formats.run_record import RunRecord
 
 DRAFT = "https://json-schema.org/draft/2020-12/schema"
 
@@ -94,6 +95,8 @@ def schemas() -> dict[str, dict[str, Any]]:
                                    + _units(report.UNITS, report.COORDINATE_FRAMES)),
         "encoder-model": _document("encoder-model", EncoderModelManifest,
                                    "<weights>.json beside a ViT trained by train-encoder (and the shipped models)."),
+        "run": _document("run", RunRecord, "RUN/run.json, written by the first stage of a run: the dataset and the "
+                         "resolved settings of each stage run so far (each section as in the config)."),
         "config": _config(),
     }
     return {f"{name}.schema.json": schema for name, schema in docs.items()}

@@ -23,10 +23,9 @@ from loss_slam_cli import __version__
 from loss_slam_cli.atomic import write_text_atomic
 from loss_slam_cli.config import Config, override, to_toml
 from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.formats.run_record import SCHEMA, VERSION
 from loss_slam_cli.pipeline.layout import RunLayout
 
-SCHEMA = "loss-slam/run"
-VERSION = 1
 CACHED_SECTIONS = ("dataset", "extract")  # their record, once made, binds the run
 RECORDED_SECTIONS = CACHED_SECTIONS + ("segment", "slam")
 NOT_CARRIED = {"segment": {"external_detections", "num_classes", "min_score", "max_time_diff", "save_masks"}}
@@ -66,24 +65,33 @@ def _dataset_of_feature_store(layout: RunLayout) -> Path | None:
 
 
 def read_run_inputs(layout: RunLayout) -> RunInputs | None:
+    from loss_slam_cli.formats.config_sections import SectionError, check_section
+    from loss_slam_cli.formats.run_record import RunRecord
+    from loss_slam_cli.formats.validation import parse
+
     path = layout.inputs
     if not path.is_file():
         return None
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
-        if doc.get("schema") != SCHEMA:
-            raise InputError(path, f"not a loss-slam run record (schema {doc.get('schema')!r}, expected {SCHEMA!r})")
-        cfg = Config()
-        for section in RECORDED_SECTIONS:
-            values = doc["config"].get(section, {})
-            known = {f.name for f in dataclasses.fields(getattr(cfg, section))}
-            setattr(cfg, section, dataclasses.replace(getattr(cfg, section), **{k: v for k, v in values.items() if k in known}))
-        stages = {"dataset", *doc.get("stages", [])}
-        return RunInputs(Path(doc["dataset"]["path"]), str(doc["dataset"]["format"]), cfg, stages)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(path, f"cannot read the run record ({exc}); pass --overwrite for a fresh run") from None
-    except (KeyError, TypeError, AttributeError) as exc:
-        raise InputError(path, f"malformed run record (missing or wrong {exc}); pass --overwrite for a fresh run") from None
+        raise InputError(path, f"cannot read the run record ({exc}); pass --overwrite with the DATASET for a fresh run") from None
+    if isinstance(doc, dict) and doc.get("schema") != SCHEMA:
+        raise InputError(path, f"not a loss-slam run record (schema {doc.get('schema')!r}, expected {SCHEMA!r})")
+    try:
+        record = parse(RunRecord, doc, path)
+    except InputError as exc:
+        raise InputError(path, f"{exc.problem}; pass --overwrite with the DATASET for a fresh run") from None
+    cfg = Config()
+    for section in RECORDED_SECTIONS:
+        values = record.config.get(section, {})
+        known = {f.name for f in dataclasses.fields(getattr(cfg, section))}
+        try:
+            setattr(cfg, section, check_section(section, dataclasses.replace(
+                getattr(cfg, section), **{k: v for k, v in values.items() if k in known})))
+        except SectionError as exc:
+            raise InputError(path, f"config.{section}.{exc}; pass --overwrite with the DATASET for a fresh run") from None
+    return RunInputs(Path(record.dataset.path), record.dataset.format, cfg, {"dataset", *record.stages})
 
 
 def settle_inputs(
@@ -95,7 +103,7 @@ def settle_inputs(
 ) -> tuple[Path, Config]:
     """The dataset and config this stage runs with (see the module docstring)."""
     given = explicit_settings(file_config, flags)
-    stored = read_run_inputs(layout) if layout.root.is_dir() else None
+    stored = _stored_unless_overwritten(layout, dataset_path, overwrite)
     if stored is None:
         dataset_path = dataset_path or _dataset_of_feature_store(layout)
         if dataset_path is None:
@@ -118,6 +126,17 @@ def settle_inputs(
     if given["dataset"].get("format", "auto") == "auto" and base.dataset.format == "auto":
         base.dataset = dataclasses.replace(base.dataset, format=stored.dataset_format)
     return dataset_path or stored.dataset_path, _apply(base, given)
+
+
+def _stored_unless_overwritten(layout: RunLayout, dataset_path: Path | None, overwrite: bool) -> RunInputs | None:
+    """The run's record; an unreadable one is an error, unless --overwrite with a DATASET starts afresh."""
+    try:
+        return read_run_inputs(layout) if layout.root.is_dir() else None
+    except InputError:
+        if not (overwrite and dataset_path):
+            raise
+        clear_front_end(layout)
+        return None
 
 
 def _carried(stored: Config, now: Config, section: str):
