@@ -32,6 +32,8 @@ class DatasetConfig:
     intrinsics: list[float] = field(default_factory=list)  # fx, fy, cx, cy; empty = from the source
     odometry_frames: str = ""  # "PARENT,CHILD" when odometry_topic is a /tf topic
     groundtruth_frames: str = ""  # "PARENT,CHILD" when groundtruth_topic is a /tf topic
+    # "PARENT[,CHILD]": ground truth is the TF chain PARENT -> CHILD (default CHILD: the camera frame); empty = auto
+    groundtruth_frame: str = ""
     typestore: str = ""  # ROS2 bags without embedded definitions: e.g. ROS2_HUMBLE; empty = from the bag's ros_distro
     depth_scale: float = 0.0  # stored depth units per metre; 0 = from the encoding (16UC1 1000, TUM PNG 5000, 32FC1 1)
     max_depth: float = 10.0  # m; farther depth is "no reading" in every stage
@@ -207,6 +209,7 @@ class SimConfig:
     rate: float = 5.0  # frames per second; above 5 Hz oracle detections and masks are written at 5 Hz keyframes
     drive: float = 1.0  # fraction of the loops driven: `frames` cover this part of the drive, at the full drive's speed
     robot: str = ""  # bags as a robot records them: "" (camera poses) | tf (odom -> base_link on /tf) | odometry
+    mocap: bool = False  # robot bags: ground truth as motion capture on /tf (world -> odom), not a /groundtruth topic
     room_texture: str = "plain"  # plain | photo (floors and walls from scikit-image's photographs; extra `photo`)
 
 

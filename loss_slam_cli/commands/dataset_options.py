@@ -35,6 +35,7 @@ DATASET_OPTIONS: dict[str, tuple[type, Any]] = {
     "odometry_frames": (str, typer.Option("--odometry-frames", help="PARENT,CHILD transform when --odometry-topic is a tf topic (e.g. odom,base_link).", rich_help_panel=PANEL)),
     "groundtruth_topic": (str, typer.Option("--groundtruth-topic", help="Ground-truth pose topic (default: a pose topic named *groundtruth*).", rich_help_panel=PANEL)),
     "groundtruth_frames": (str, typer.Option("--groundtruth-frames", help="PARENT,CHILD transform when --groundtruth-topic is a tf topic.", rich_help_panel=PANEL)),
+    "groundtruth_frame": (str, typer.Option("--groundtruth-frame", help="Ground truth from the TF chain PARENT -> CHILD, e.g. world (CHILD: the camera frame) or world,kinect (motion capture).", rich_help_panel=PANEL)),
     "sync_tolerance": (float, typer.Option("--sync-tolerance", help=f"Max RGB<->depth (and odometry) stamp difference in seconds (default {DatasetConfig().sync_tolerance}).", rich_help_panel=PANEL)),
     "intrinsics": (str, typer.Option("--intrinsics", help="fx,fy,cx,cy in pixels; wins over calibration files and CameraInfo.", rich_help_panel=PANEL)),
     "depth_scale": (float, typer.Option("--depth-scale", help="Stored depth units per metre (default from the encoding: 16UC1 1000, TUM PNG 5000, 32FC1 1).", rich_help_panel=PANEL)),
@@ -47,7 +48,7 @@ DATASET_OPTIONS: dict[str, tuple[type, Any]] = {
 
 
 def _extrinsics_option(text: str) -> list[float]:
-    from loss_slam_cli.odometry.pose_topic import extrinsics_matrix
+    from loss_slam_cli.datasets.extrinsics import extrinsics_matrix
 
     try:
         values = [float(v) for v in text.replace(" ", "").split(",") if v]
@@ -55,6 +56,15 @@ def _extrinsics_option(text: str) -> list[float]:
     except ValueError as exc:
         raise UsageError(f"--extrinsics {text!r}: {exc} (T_base_cam, e.g. 0.1,0,0.3,-0.5,0.5,-0.5,0.5)") from None
     return values
+
+
+def _groundtruth_frame_option(text: str) -> None:
+    from loss_slam_cli.datasets.groundtruth import parse_groundtruth_frame
+
+    try:
+        parse_groundtruth_frame(text)
+    except ValueError as exc:
+        raise UsageError(f"--groundtruth-frame {text!r}: {exc}") from None
 
 
 def dataset_config(base: DatasetConfig, **flags: Any) -> DatasetConfig:
@@ -73,11 +83,17 @@ def dataset_config(base: DatasetConfig, **flags: Any) -> DatasetConfig:
         raise UsageError(f"--max-depth {flags['max_depth']}: must be > 0 metres")
     if flags.get("depth_scale") is not None and not flags["depth_scale"] >= 0:
         raise UsageError(f"--depth-scale {flags['depth_scale']}: must be > 0 units per metre (0 = from the encoding)")
+    if flags.get("groundtruth_frame") is not None:
+        _groundtruth_frame_option(flags["groundtruth_frame"])
     if flags.get("extrinsics") is not None:
         flags["extrinsics"] = _extrinsics_option(flags["extrinsics"])
     if flags.get("intrinsics") is not None:
         flags["intrinsics"] = parse_intrinsics_option(flags["intrinsics"])
-    return override(base, **flags)
+    dataset = override(base, **flags)
+    if dataset.groundtruth_frame and dataset.groundtruth_topic:
+        raise UsageError(f"--groundtruth-frame {dataset.groundtruth_frame} and --groundtruth-topic "
+                         f"{dataset.groundtruth_topic}: give one source of ground truth")
+    return dataset
 
 
 def dataset_options(command: Callable[..., Any]) -> Callable[..., Any]:

@@ -189,6 +189,10 @@ def register(app: typer.Typer) -> None:
         groundtruth_topic: Optional[str] = typer.Option(
             None, "--groundtruth-topic", help="Ground-truth topic of a bag given as GT.", rich_help_panel=_DATASET
         ),
+        groundtruth_frame: Optional[str] = typer.Option(
+            None, "--groundtruth-frame", help="Ground truth of a bag given as GT: the TF chain PARENT[,CHILD] (CHILD: the "
+            "camera frame), as `slam --groundtruth-frame` reads it.", rich_help_panel=_DATASET
+        ),
     ) -> None:
         """Score trajectories against ground truth: absolute (and relative) pose error, numerically as evo.
 
@@ -265,7 +269,10 @@ def register(app: typer.Typer) -> None:
         )
 
         *estimate_paths, reference_path = trajectories
-        dataset_cfg = override(ctx.obj.dataset, format=dataset_format, groundtruth_topic=groundtruth_topic)
+        from loss_slam_cli.commands.dataset_options import dataset_config
+
+        dataset_cfg = dataset_config(ctx.obj.dataset, format=dataset_format, groundtruth_topic=groundtruth_topic,
+                                     groundtruth_frame=groundtruth_frame)
         est_spec = parse_topic_spec(est_topic, "--est-topic") if est_topic else None
         ref_spec = parse_topic_spec(ref_topic, "--ref-topic") if ref_topic else None
         reference, ref_kind = load_reference(reference_path, dataset_cfg, ref_format, ref_spec)

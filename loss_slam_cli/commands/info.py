@@ -24,7 +24,7 @@ def _stamp(t: float | None) -> str:
 def _poses(entry: dict[str, Any] | None) -> str:
     if entry is None:
         return "no"
-    return f"yes: {entry['poses']} poses from {entry['source']}"
+    return f"yes: {entry['poses']} poses from {entry.get('choice') or entry['source']}"
 
 
 def render(summary: dict[str, Any]) -> None:
@@ -121,7 +121,7 @@ def register(app: typer.Typer) -> None:
         dataset: DatasetConfig = None,  # type: ignore[assignment]
     ) -> None:
         """Show what a dataset holds: reader, frames, time span and rate, resolution, intrinsics, topics,
-        ground truth and odometry.
+        the TF tree, ground truth (and how it is the camera's pose) and the odometry slam would use.
 
         Examples:
 

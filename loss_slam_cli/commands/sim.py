@@ -35,6 +35,7 @@ def register(app: typer.Typer) -> None:
         rate: Optional[float] = typer.Option(None, "--rate", help="Frames per second (e.g. 30 for full-rate RGB-D odometry; detections stay at 5 Hz). [default: 5]"),
         drive: Optional[float] = typer.Option(None, "--drive", help="Fraction of the loops driven. [default: 1]"),
         robot: Optional[str] = typer.Option(None, "--robot", help="Bags as a robot records them: tf (odom -> base_link on /tf, the camera on /tf_static) | odometry (nav_msgs/Odometry of the base). [default: camera poses]"),
+        mocap: Optional[bool] = typer.Option(None, "--mocap", help="With --robot: ground truth as motion capture on /tf (world -> odom, so that world -> camera is the true pose) instead of a /groundtruth topic."),
         room_texture: Optional[str] = typer.Option(None, "--room-texture", help="plain | photo (photographed floors and walls; extra `photo`). [default: plain]", rich_help_panel="Rendering"),
         force: bool = typer.Option(False, "--force", help="Replace OUT if it is not empty."),
     ) -> None:
@@ -62,7 +63,7 @@ def register(app: typer.Typer) -> None:
         cfg = override(ctx.obj.sim, seed=seed, frames=frames, loops=loops, width=width, height=height,
                        objects=objects, format=fmt, odom_noise=odom_noise, image_noise=image_noise,
                        max_range=max_range, camera_height=camera_height, rate=rate, drive=drive, robot=robot,
-                       room_texture=room_texture)
+                       room_texture=room_texture, mocap=mocap)
         check_options(cfg)
         bars: dict[str, StageProgress] = {}
         with ExitStack() as stack:

@@ -62,6 +62,7 @@ class RosSequence(IndexedSequence):
     """Frames from the RGB and depth topics of a recording of ROS messages."""
 
     _undistort: Undistorter | None = None
+    _groundtruth_on_tf = False
 
     def __init__(self, source: MessageSource, cfg: DatasetConfig | None = None):
         super().__init__(source.path)
@@ -116,7 +117,7 @@ class RosSequence(IndexedSequence):
         self.tf = self._tf_buffer({t: pose_messages[t] for t in sorted(tf_topics)})
         self.pose_streams = self._pose_streams({t: pose_messages[t] for t in sorted(pose_topics - tf_topics)})
         gt, odo = self.topics.groundtruth, self.topics.odometry
-        self._groundtruth = self._pose_stream(gt, pose_messages.get(gt, []), cfg.groundtruth_frames, "groundtruth")
+        gt_stream = self._pose_stream(gt, pose_messages.get(gt, []), cfg.groundtruth_frames, "groundtruth")
         self.odometry_stream_name = odo or ""
         if odo in tf_topics and not cfg.odometry_frames:
             odo = None  # a tf topic as odometry: the TF chain odom -> camera (odometry/tf_chain.py)
@@ -127,16 +128,25 @@ class RosSequence(IndexedSequence):
         )
         first_rgb = source.first_message(rgb)
         self.camera_frame = cfg.camera_frame or (header_frame(first_rgb) if first_rgb is not None else "")
+        self._set_groundtruth(cfg, gt_stream)
         first = self._load(0)
         self._size = (first.rgb.shape[1], first.rgb.shape[0])
+
+    def _set_groundtruth(self, cfg: DatasetConfig, stream: PoseStream | None) -> None:
+        """The camera's ground-truth poses: a TF chain or a pose topic (datasets/groundtruth.py)."""
+        from loss_slam_cli.datasets.groundtruth import choose_groundtruth
+
+        if cfg.groundtruth_frame and cfg.groundtruth_topic:
+            raise UsageError(f"{self.source.path}: --groundtruth-frame {cfg.groundtruth_frame} and --groundtruth-topic "
+                             f"{cfg.groundtruth_topic}: give one source of ground truth")
+        choice = choose_groundtruth(self.source.path, cfg.groundtruth_frame, stream, self.tf, self.camera_frame, self._stamps)
+        self._groundtruth = choice.trajectory if choice is not None else None
+        self.groundtruth_source = choice.label if choice is not None else ""
+        self._groundtruth_on_tf = choice is not None and choice.source.startswith("tf ")
 
     @property
     def odometry(self) -> Trajectory | None:
         return self._odometry.trajectory if self._odometry is not None else None
-
-    @property
-    def groundtruth(self) -> Trajectory | None:
-        return self._groundtruth.trajectory if self._groundtruth is not None else None
 
     @property
     def odometry_stream(self) -> PoseStream | None:
@@ -298,6 +308,10 @@ class RosSequence(IndexedSequence):
             topic = getattr(self.topics, role)
             if topic is not None:
                 roles.setdefault(topic, []).append(role)
+        if self._groundtruth_on_tf:
+            for name, info in self.source.topics.items():
+                if info.msgtype == TF_MESSAGE:
+                    roles.setdefault(name, []).append("groundtruth")
         return [Stream(n, t.msgtype, t.count, "+".join(roles.get(n, []))) for n, t in sorted(self.source.topics.items())]
 
     def sync_summary(self) -> dict[str, Any]:

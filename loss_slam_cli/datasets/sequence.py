@@ -103,6 +103,7 @@ class Sequence(abc.ABC):
         return None
 
     intrinsics_source: str = ""
+    groundtruth_source: str = ""  # where `groundtruth` comes from and how it is the camera's (datasets/groundtruth.py)
     camera_frame: str = ""  # the images' header frame_id ("" where the source has no frames, e.g. TUM)
     tf: TfBuffer | None = None  # the recording's /tf and /tf_static
     pose_streams: dict[str, PoseStream] = {}  # every pose topic, by name
@@ -136,12 +137,15 @@ class Sequence(abc.ABC):
             if traj is None:
                 return None
             source = next((s.name for s in self.streams() if role in s.role.split("+")), "")
-            return {
+            entry = {
                 "source": source,
                 "poses": len(traj),
                 "start": float(traj.timestamps[0]),
                 "end": float(traj.timestamps[-1]),
             }
+            if role == "groundtruth" and self.groundtruth_source:
+                entry["choice"] = self.groundtruth_source
+            return entry
 
         return {
             "path": str(self.path),

@@ -128,6 +128,27 @@ class TfBuffer:
             out.append({"parent": e.parent, "child": child, "static": e.static, "samples": len(t), "rate_hz": rate})
         return out
 
+    def parent(self, frame: str) -> str | None:
+        edge = self._edges.get(frame)
+        return edge.parent if edge else None
+
+    def dynamic_children(self, frame: str) -> list[str]:
+        """The frames with a dynamic (/tf) edge from `frame`."""
+        return sorted(c for c, e in self._edges.items() if e.parent == frame and not e.static)
+
+    def connected(self, a: str, b: str) -> bool:
+        try:
+            self.chain(a, b)
+        except TfError:
+            return False
+        return True
+
+    def sample_stamps(self, target: str, source: str) -> np.ndarray:
+        """The sorted stamps of every sample of the chain's dynamic edges (empty when all static)."""
+        up_source, up_target = self.chain(target, source)
+        stamps = [self._edges[c].arrays()[0] for c in up_source[:-1] + up_target[:-1] if not self._edges[c].static]
+        return np.unique(np.concatenate(stamps)) if stamps else np.zeros(0)
+
     def _ancestry(self, frame: str) -> list[str]:
         chain = [frame]
         while chain[-1] in self._edges and len(chain) <= len(self._edges):

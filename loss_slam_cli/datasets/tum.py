@@ -27,7 +27,7 @@ from loss_slam_cli.datasets.intrinsics import (
 )
 from loss_slam_cli.datasets.sequence import IndexedSequence, Stream
 from loss_slam_cli.datasets.sync import associate_one_to_one, poses_at
-from loss_slam_cli.errors import InputError
+from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.input_files import read_text
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.trajectory import read_tum
@@ -139,7 +139,11 @@ class TumSequence(IndexedSequence):
         self._stamps = rgb_stamps[pairs[:, 0]]
         self._rgb = [folder / rgb_names[i] for i in pairs[:, 0]]
         self._depth = [folder / depth_names[j] for j in pairs[:, 1]]
+        if cfg.groundtruth_topic or cfg.groundtruth_frame:
+            option = "--groundtruth-topic" if cfg.groundtruth_topic else "--groundtruth-frame"
+            raise UsageError(f"{folder}: {option} needs a recording (bag or MCAP); a TUM folder's ground truth is its {GROUNDTRUTH_FILE}")
         self._groundtruth = read_tum(folder / GROUNDTRUTH_FILE) if (folder / GROUNDTRUTH_FILE).is_file() else None
+        self.groundtruth_source = f"file {GROUNDTRUTH_FILE} (T_world_cam as stored)" if self._groundtruth is not None else ""
         self._odometry = read_tum(folder / ODOMETRY_FILE) if (folder / ODOMETRY_FILE).is_file() else None
         self._frame_odometry = (
             poses_at(self._odometry, self._stamps, cfg.sync_tolerance) if self._odometry is not None else None

@@ -9,6 +9,7 @@ Detections (`--detections`):
 
 from __future__ import annotations
 
+import logging
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ from loss_slam_cli.odometry.keyframes import parse_odometry_spec
 from loss_slam_cli.trajectory import Trajectory
 
 ORACLE_FILE = "detections_oracle.jsonl"
+_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -137,6 +139,7 @@ class PreparedRun:
     focal_length: float
     dataset_format: str
     seconds: dict[str, float]
+    groundtruth_source: str = ""
 
 
 @contextmanager
@@ -155,6 +158,8 @@ def _checked_dataset(
             preflight.check_odometry(cfg, sequence)
         if require_groundtruth and sequence.groundtruth is None:
             raise InputError(dataset_path, f"no ground truth: {require_groundtruth}")
+        if sequence.groundtruth is not None and sequence.groundtruth_source:
+            _log.warning(f"ground truth: {sequence.groundtruth_source}")
         if front_end:
             preflight.check_intrinsics(sequence, str(dataset_path))
         dataset_format = str(getattr(sequence, "format", "") or cfg.dataset.format)
@@ -187,9 +192,10 @@ def prepare_run(
             f.objects[:] = within_range(f.objects, cfg.dataset.max_depth)
         odometry = _odometry(cfg, sequence, detections) if with_odometry else None
         focal = focal_length(cfg.slam, detections, sequence.K)
-        groundtruth = sequence.groundtruth
+        groundtruth, groundtruth_source = sequence.groundtruth, sequence.groundtruth_source
     seconds = {"front_end" if given is None else "load_dataset": t1 - t0, "load_detections_and_odometry": time.perf_counter() - t1}
-    return PreparedRun(detections, det_path, det_source, groundtruth, odometry, focal, dataset_format, seconds)
+    return PreparedRun(detections, det_path, det_source, groundtruth, odometry, focal, dataset_format, seconds,
+                       groundtruth_source)
 
 
 def run_slam(
@@ -214,7 +220,8 @@ def run_slam(
     result = _back_end(prep.detections, prep.odometry, params, progress, on_keyframe)
     stages = dict(prep.seconds, **{f"loop.{k}": v for k, v in result.stage_seconds.items()})
     finished = FinishedRun(prep.detections, prep.detections_path, prep.detections_source, prep.groundtruth,
-                           prep.odometry, params, result, stages, time.perf_counter() - t2, prep.focal_length)
+                           prep.odometry, params, result, stages, time.perf_counter() - t2, prep.focal_length,
+                           prep.groundtruth_source)
     return _write_run(dataset_path, layout, cfg, finished, prep.dataset_format)
 
 
@@ -230,6 +237,7 @@ class FinishedRun:
     stages: dict[str, float]
     loop_seconds: float
     focal_length: float
+    groundtruth_source: str = ""
 
 
 def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: bool,
@@ -239,7 +247,7 @@ def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: 
 
     t0 = time.perf_counter()
     with _checked_dataset(dataset_path, layout, cfg, True, on_ready) as (sequence, dataset_format):
-        groundtruth = sequence.groundtruth
+        groundtruth, groundtruth_source = sequence.groundtruth, sequence.groundtruth_source
         focal = focal_from_header(cfg.slam, {}, sequence.K)  # segment's detections header names no intrinsics
 
         def params_for(manifest: dict[str, Any]) -> SlamParams:  # from what segment's detections header will say
@@ -249,7 +257,7 @@ def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: 
             layout, sequence, cfg, params_for, progress, on_keyframe, overwrite)
     stages = {"front_end_and_back_end_streamed": time.perf_counter() - t0, **{f"loop.{k}": v for k, v in result.stage_seconds.items()}}
     finished = FinishedRun(detections, det_path, "front end (RUN/detections.jsonl), streamed", groundtruth, odometry,
-                           params, result, stages, seconds, focal)
+                           params, result, stages, seconds, focal, groundtruth_source)
     return _write_run(dataset_path, layout, cfg, finished, dataset_format)
 
 
@@ -263,6 +271,7 @@ def _write_run(dataset_path: Path, layout: RunLayout, cfg: Config, run: Finished
          "noise": resolved_noise(cfg.slam, run.focal_length, run.detections.header)[1]},
     )
     if run.groundtruth is not None:
+        report["groundtruth"] = run.groundtruth_source or "the dataset's"
         report["ape_vs_groundtruth"] = {
             "estimate": ape_summary(run.groundtruth, result.trajectory, cfg.eval.t_max_diff),
             "odometry": ape_summary(run.groundtruth, result.odometry, cfg.eval.t_max_diff),

@@ -62,7 +62,7 @@ class SimResult:
 
 ROBOT_LAYOUTS = ("", "tf", "odometry")
 TF_RATE = 50.0  # Hz of odom -> base_link in robot bags
-NEW_OPTIONS = {"rate": 5.0, "robot": "", "drive": 1.0, "room_texture": "plain"}  # recorded in objects.json only when not at these values
+NEW_OPTIONS = {"rate": 5.0, "robot": "", "drive": 1.0, "room_texture": "plain", "mocap": False}  # recorded in objects.json only when not at these values
 
 
 def keyframe_every(cfg: SimConfig) -> int:
@@ -79,6 +79,8 @@ def check_options(cfg: SimConfig) -> None:
         raise UsageError(f"--room-texture must be plain or photo (got {cfg.room_texture!r})")
     if cfg.robot not in ROBOT_LAYOUTS:
         raise UsageError(f"--robot must be tf or odometry (got {cfg.robot!r})")
+    if cfg.mocap and not cfg.robot:
+        raise UsageError("--mocap needs --robot tf or odometry (motion capture joins the robot's TF tree)")
     if cfg.robot and cfg.format == "tum":
         raise UsageError("--robot needs a bag or MCAP --format (a TUM folder has no TF tree)")
     if cfg.format not in FORMATS:
@@ -231,11 +233,13 @@ def _write(sequence: Path, frames: Iterator[Frame], world: World, cfg: SimConfig
     dense = _drive(world, cfg, int(round(cfg.frames * TF_RATE / cfg.rate)), TF_RATE)
     transforms, base_odometry = robot.robot_transforms(dense, cfg.camera_height, cfg.odom_noise, cfg.seed, TF_RATE)
     options = dict(rgb_encoding="jpeg", depth_encoding="16UC1", camera_frame=robot.OPTICAL)
+    mocap = [robot.mocap_transform(dense, base_odometry, cfg.camera_height)] if cfg.mocap else []
+    truth = None if cfg.mocap else gt  # motion capture on /tf instead of a /groundtruth topic
     if cfg.robot == "tf":
-        write_sequence(sequence, frames, cfg.format, K, groundtruth=gt, transforms=transforms, **options)
+        write_sequence(sequence, frames, cfg.format, K, groundtruth=truth, transforms=transforms + mocap, **options)
     else:  # nav_msgs/Odometry of the base on /odom, the mounting on /tf_static
-        write_sequence(sequence, frames, cfg.format, K, groundtruth=gt, odometry=base_odometry,
-                       odometry_child=robot.BASE, transforms=transforms[1:], **options)
+        write_sequence(sequence, frames, cfg.format, K, groundtruth=truth, odometry=base_odometry,
+                       odometry_child=robot.BASE, transforms=transforms[1:] + mocap, **options)
 
 
 def generate(out: str | Path, cfg: SimConfig, force: bool = False, progress: Progress | None = None) -> SimResult:

@@ -7,6 +7,10 @@ ahead of it at the camera's height; the optical frame is camera_link turned to x
 The odometry frame is where base_link started. The odometry's noise follows the paper's protocol
 (odometry/noisy_gt.py) on every TF step, with a std scaled so that one 5 Hz keyframe step has the
 keyframe std (0.001 x odom_noise per axis).
+
+Motion capture (`mocap`): world -> odom on /tf at the same stamps, T_world_odom(t) = T_world_base(t)
+T_odom_base(t)^-1 with the true base pose, so that the chain world -> odom -> base_link -> ... -> optical
+frame is the camera's true pose (as a mocap-corrected localisation publishes map -> odom).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from loss_slam_cli.odometry.noisy_gt import add_odometry_noise
 from loss_slam_cli.trajectory import Trajectory
 from loss_slam_cli.transforms import invert
 
-ODOM, BASE, CAMERA_LINK, OPTICAL = "odom", "base_link", "camera_link", "camera_color_optical_frame"
+WORLD, ODOM, BASE, CAMERA_LINK, OPTICAL = "world", "odom", "base_link", "camera_link", "camera_color_optical_frame"
 MOUNT_X = 0.12  # m, camera ahead of the base's centre
 KEYFRAME_RATE = 5.0
 R_LINK_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # optical axes in camera_link
@@ -55,3 +59,9 @@ def robot_transforms(camera_dense: Trajectory, camera_height: float, odom_noise:
         TransformStream(CAMERA_LINK, OPTICAL, Trajectory.from_poses(t0, T_link_optical[None]), static=True),
     ]
     return [TransformStream(ODOM, BASE, odometry), *static], odometry
+
+
+def mocap_transform(camera_dense: Trajectory, odometry: Trajectory, camera_height: float) -> TransformStream:
+    """world -> odom at the odometry's stamps: the chain world -> camera is the true camera pose."""
+    base = base_poses(camera_dense.poses(), camera_height)
+    return TransformStream(WORLD, ODOM, Trajectory.from_poses(odometry.timestamps, base @ invert(odometry.poses())))
