@@ -7,7 +7,9 @@ given now (file or flag) that contradicts the record of the dataset or of a fini
 the run caches and cannot mix) is a one-line error naming the flag and the config key, or, with --overwrite,
 a fresh run: the cached outputs are removed and the new settings recorded over the old ones. [segment] and [slam] settings are
 remembered too but may change (segment's cache is keyed by its parameters, the back end reruns every time);
-the closed-set options are not carried over (they name one run's external file).
+the closed-set options are not carried over (they name one run's external file). The ground-truth options
+(`--groundtruth-topic`, `--groundtruth-frame(s)`) are carried but never conflict: one given now replaces
+the recorded ones.
 """
 
 from __future__ import annotations
@@ -30,8 +32,11 @@ VERSION = 1
 CACHED_SECTIONS = ("dataset", "extract")  # their record, once made, binds the run
 RECORDED_SECTIONS = CACHED_SECTIONS + ("segment", "slam")
 NOT_CARRIED = {"segment": {"external_detections", "num_classes", "min_score", "max_time_diff", "save_masks"}}
-# runtime choices that do not change a result, and so never contradict a record
-NOT_COMPARED = {"extract": {"device", "batch_size", "download", "weights"}, "segment": {"save_masks"}}
+# runtime choices that do not change a result, and so never contradict a record; the ground truth is no
+# input of any cached stage (it only scores the run), so another one is taken and recorded
+GROUNDTRUTH_KEYS = {"groundtruth_topic", "groundtruth_frames", "groundtruth_frame"}
+NOT_COMPARED = {"extract": {"device", "batch_size", "download", "weights"}, "segment": {"save_masks"},
+                "dataset": GROUNDTRUTH_KEYS}
 
 
 @dataclass
@@ -117,6 +122,8 @@ def settle_inputs(
     base = dataclasses.replace(file_config, **{s: _carried(stored.config, file_config, s) for s in kept})
     if given["dataset"].get("format", "auto") == "auto" and base.dataset.format == "auto":
         base.dataset = dataclasses.replace(base.dataset, format=stored.dataset_format)
+    if GROUNDTRUTH_KEYS & set(given["dataset"]):  # a ground truth named now replaces the recorded one
+        base.dataset = dataclasses.replace(base.dataset, **{k: "" for k in GROUNDTRUTH_KEYS})
     return dataset_path or stored.dataset_path, _apply(base, given)
 
 
