@@ -60,6 +60,8 @@ def render(summary: dict[str, Any]) -> None:
         rows.append(("slam odometry", summary["odometry_source"]))
     if summary.get("camera_frame"):
         rows.append(("camera frame", summary["camera_frame"]))
+    if summary.get("depth_registration"):
+        rows.append(("depth", summary["depth_registration"]))
     for key, value in rows:
         overview.add_row(key, value)
     import sys
@@ -137,6 +139,7 @@ def register(app: typer.Typer) -> None:
             summary = seq.describe()
             summary["tf"] = _tf_summary(seq)
             summary["camera_frame"] = seq.camera_frame
+            summary["depth_registration"] = getattr(seq, "depth_registration", "")
             summary["odometry_source"] = _odometry_source(seq, dataset, ctx.obj.slam if ctx.obj else None)
         if json_output:
             typer.echo(json.dumps(summary, indent=2))

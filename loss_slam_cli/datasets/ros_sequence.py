@@ -14,7 +14,9 @@ import numpy as np
 from loss_slam_cli.config import DatasetConfig
 from loss_slam_cli.datasets.intrinsics import GIVEN_INTRINSICS, intrinsics_from_values
 from loss_slam_cli.datasets.message_source import MessageIndex, MessageSource, StampIndexer
+from loss_slam_cli.datasets.depth_registration import DepthRegistration
 from loss_slam_cli.datasets.ros_messages import (
+    CAMERA_INFO,
     POSE_TYPES,
     TF_MESSAGE,
     TRANSFORM_STAMPED,
@@ -32,7 +34,7 @@ from loss_slam_cli.datasets.ros_messages import (
     tf_transforms,
 )
 from loss_slam_cli.datasets.sequence import IndexedSequence, PoseStream, Stream
-from loss_slam_cli.datasets.tf_tree import TfBuffer, TfError
+from loss_slam_cli.datasets.tf_tree import TfBuffer
 from loss_slam_cli.datasets.undistort import Undistorter
 from loss_slam_cli.datasets.sync import associate_one_to_one, poses_at
 from loss_slam_cli.datasets.topic_selection import TopicChoice, choose_topics
@@ -51,6 +53,13 @@ def _frames_option(text: str, option: str) -> tuple[str, str]:
 REGISTERED_OFFSET, REGISTERED_ANGLE = 0.005, 0.5  # m, deg: frames closer than this count as one camera
 
 
+def _header_frame(msg: Any) -> str:
+    try:
+        return header_frame(msg) if msg is not None else ""
+    except AttributeError:
+        return ""
+
+
 def _frame_id(msg: Any) -> str:
     try:
         return f"frame_id {header_frame(msg) or '(empty)'}"
@@ -63,6 +72,8 @@ class RosSequence(IndexedSequence):
 
     _undistort: Undistorter | None = None
     _groundtruth_on_tf = False
+    _registration: DepthRegistration | None = None
+    _depth_frames = ("", "")
 
     def __init__(self, source: MessageSource, cfg: DatasetConfig | None = None):
         super().__init__(source.path)
@@ -129,6 +140,9 @@ class RosSequence(IndexedSequence):
         first_rgb = source.first_message(rgb)
         self.camera_frame = cfg.camera_frame or (header_frame(first_rgb) if first_rgb is not None else "")
         self._set_groundtruth(cfg, gt_stream)
+        first_depth = source.first_message(depth)
+        self._depth_frames = (_header_frame(first_rgb), _header_frame(first_depth))
+        self._registration = self._depth_registration(*self._depth_frames, float(self._stamps[0]))
         first = self._load(0)
         self._size = (first.rgb.shape[1], first.rgb.shape[0])
 
@@ -269,38 +283,84 @@ class RosSequence(IndexedSequence):
             depth = decode_depth(depth_msg, source.topics[depth_topic].msgtype, self._units_per_metre)
         except (MessageError, AttributeError) as exc:
             raise source.error(depth_topic, f"{exc} ({where}, {_frame_id(depth_msg)})") from None
-        if depth.shape != rgb.shape[:2]:
+        if self._registration is not None:
+            depth = self._registration(depth, (rgb.shape[1], rgb.shape[0]))
+        elif depth.shape != rgb.shape[:2]:
             raise InputError(
                 source.path,
                 f"depth topic {depth_topic} ({_frame_id(depth_msg)}) is {depth.shape[1]}x{depth.shape[0]} but RGB "
                 f"topic {rgb_topic} ({_frame_id(rgb_msg)}) is {rgb.shape[1]}x{rgb.shape[0]}: the depth is not "
-                "registered to the colour camera (use the driver's registered depth, e.g. "
-                "/camera/aligned_depth_to_color/image_raw or depth_registered)",
+                f"registered to the colour camera, and registering it needs {self._registration_needs()} (or "
+                "record the driver's registered depth, e.g. /camera/aligned_depth_to_color/image_raw or depth_registered)",
             )
-        if self._undistort is not None:
-            rgb, depth = self._undistort.rgb(rgb), self._undistort.depth(depth)
-        if index == 0:
-            self._check_registered(header_frame(rgb_msg), header_frame(depth_msg), float(self._rgb.stamps[i]))
+        if self._undistort is not None:  # registered depth is already in the undistorted colour camera
+            rgb = self._undistort.rgb(rgb)
+            depth = depth if self._registration is not None else self._undistort.depth(depth)
         return self._frame(index, rgb, depth)
 
-    def _check_registered(self, rgb_frame: str, depth_frame: str, stamp: float) -> None:
-        """Depth in another optical frame than colour, the two apart in the TF tree: not registered, an error."""
+    def _registration_needs(self) -> str:
+        rgb_frame, depth_frame = self._depth_frames
+        if rgb_frame == depth_frame:
+            return f"the depth in its own frame (both images say frame {rgb_frame or '(empty)'})"
+        return (f"the static TF between frames {depth_frame} and {rgb_frame} (on /tf_static) and the depth camera's "
+                f"CameraInfo (frame_id {depth_frame})")
+
+    def _depth_registration(self, rgb_frame: str, depth_frame: str, stamp: float) -> DepthRegistration | None:
+        """Depth in another optical frame than colour, the two apart in the TF tree: registered to the colour
+        camera (datasets/depth_registration.py) with T_color_depth from TF and K from the depth's CameraInfo;
+        a one-line error saying what is missing where one of them is not there."""
+        if rgb_frame == depth_frame or not rgb_frame or not depth_frame:
+            return None
         tf = self.tf
-        if rgb_frame == depth_frame or not tf or not (tf.has_frame(rgb_frame) and tf.has_frame(depth_frame)):
-            return
-        try:
-            T = tf.lookup(rgb_frame, depth_frame, stamp)
-        except TfError:
-            return
+        where = (f"depth topic {self.topics.depth} (frame {depth_frame}) is not registered to the colour topic "
+                 f"{self.topics.rgb} (frame {rgb_frame})")
+        info_topic, info = self._depth_camera_info(depth_frame)
+        linked = bool(tf) and tf.has_frame(rgb_frame) and tf.has_frame(depth_frame) and tf.connected(rgb_frame, depth_frame)
+        if not linked:
+            if info is not None and not np.allclose(self._registration_from(info_topic, info, np.eye(4), "").K_depth, self._K,
+                                                    rtol=1e-6, atol=1e-6):
+                raise InputError(self.source.path, f"{where}: its CameraInfo {info_topic} has another K than the colour's, "
+                                 f"and no TF links frame {depth_frame} to {rgb_frame}: registering it needs T_color_depth on /tf_static")
+            return None  # nothing says the two differ: taken as registered
+        if not tf.is_static(rgb_frame, depth_frame):
+            raise InputError(self.source.path, f"{where}: the TF chain {tf.describe_chain(rgb_frame, depth_frame)} is not "
+                             "static, and registration needs the fixed T_color_depth of one rig")
+        T = tf.lookup(rgb_frame, depth_frame, stamp)
         angle = float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0))))
         offset = float(np.linalg.norm(T[:3, 3]))
-        if offset > REGISTERED_OFFSET or angle > REGISTERED_ANGLE:
-            raise InputError(
-                self.source.path,
-                f"depth topic {self.topics.depth} (frame {depth_frame}) is not registered to the colour topic "
-                f"{self.topics.rgb} (frame {rgb_frame}): the TF tree puts them {offset * 100:.1f} cm / {angle:.1f} deg "
-                "apart; record the driver's registered depth (depth_registered, aligned_depth_to_color)",
-            )
+        if offset <= REGISTERED_OFFSET and angle <= REGISTERED_ANGLE:
+            return None
+        apart = f"the TF tree puts them {offset * 100:.1f} cm / {angle:.1f} deg apart"
+        if info is None:
+            raise InputError(self.source.path, f"{where}: {apart}, and registering it needs the depth camera's intrinsics: "
+                             f"no sensor_msgs/CameraInfo with frame_id {depth_frame} (CameraInfo topics: "
+                             f"{', '.join(self._camera_info_topics()) or 'none'}); or record the driver's registered "
+                             "depth (depth_registered, aligned_depth_to_color)")
+        return self._registration_from(info_topic, info, T, f"{depth_frame} -> {rgb_frame}, {apart}")
+
+    def _registration_from(self, topic: str, info: Any, T: np.ndarray, what: str) -> DepthRegistration:
+        try:
+            K, (model, coeffs) = camera_matrix(info), distortion(info)
+        except (MessageError, AttributeError, ValueError) as exc:
+            raise self.source.error(topic, f"frame_id {header_frame(info)}: {exc}") from None
+        undistort = Undistorter(model, coeffs, K, int(info.width), int(info.height)) if np.any(coeffs != 0) else None
+        return DepthRegistration(K, T, self._K, f"registered to colour ({what}; K from {topic})", undistort)
+
+    def _camera_info_topics(self) -> list[str]:
+        return sorted(n for n, t in self.source.topics.items() if t.msgtype == CAMERA_INFO)
+
+    def _depth_camera_info(self, depth_frame: str) -> tuple[str, Any | None]:
+        """The first CameraInfo topic whose messages carry the depth's frame_id, and its first message."""
+        for topic in self._camera_info_topics():
+            msg = self.source.first_message(topic)
+            if msg is not None and _header_frame(msg) == depth_frame:
+                return topic, msg
+        return "", None
+
+    @property
+    def depth_registration(self) -> str:
+        """How depth is aligned to colour, for `info`: "" where it is the colour camera's already."""
+        return self._registration.description if self._registration is not None else ""
 
     def streams(self) -> list[Stream]:
         roles: dict[str, list[str]] = {}

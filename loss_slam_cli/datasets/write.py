@@ -38,6 +38,7 @@ DEFAULT_TOPICS = {
     "rgb": "/camera/rgb/image_color",
     "depth": "/camera/depth/image",
     "camera_info": "/camera/rgb/camera_info",
+    "depth_camera_info": "/camera/depth/camera_info",  # written with a `depth_camera` only
     "odometry": "/odom",
     "groundtruth": "/groundtruth",
 }
@@ -47,6 +48,17 @@ DEPTH_ENCODINGS = ("32FC1", "16UC1", "compressedDepth")
 ODOMETRY_TYPES = {"odometry": rm.ODOMETRY, "pose": rm.POSE_STAMPED, "tf": rm.TF_MESSAGE}
 CAMERA_FRAME = "camera_rgb_optical_frame"
 ODOM_FRAME, BODY_FRAME, WORLD_FRAME = "odom", "base_link", "world"
+
+
+@dataclass(frozen=True)
+class DepthCamera:
+    """A depth camera of its own (not registered to colour): the frames' depth is its image, same size as the
+    colour's. Written with its frame_id, its CameraInfo (K) and the static colour -> depth edge T_color_depth
+    on /tf_static; None leaves either out, as a recording that lacks it."""
+
+    frame: str
+    K: np.ndarray | None
+    T_color_depth: np.ndarray | None
 
 
 @dataclass(frozen=True)
@@ -75,6 +87,7 @@ def write_sequence(
     camera_frame: str = "",
     odometry_child: str = "",
     transforms: Sequence[TransformStream] = (),
+    depth_camera: DepthCamera | None = None,
 ) -> Path:
     """Write `frames` to `out` as `fmt` (tum | rosbag1 | rosbag2 | rosbag2-mcap | mcap); returns `out`.
 
@@ -85,7 +98,7 @@ def write_sequence(
     odometry (nav_msgs/Odometry) | pose (PoseStamped) | tf (tf2_msgs/TFMessage odom -> base_link on /tf).
     `camera_frame` is the images' frame_id (default camera_rgb_optical_frame), `odometry_child` the frame
     the odometry moves (default: the camera frame, as the poses are the camera's); `transforms` adds /tf
-    and /tf_static streams (a robot's TF tree).
+    and /tf_static streams (a robot's TF tree); `depth_camera` writes the depth as another camera's (DepthCamera).
     """
     out = Path(out)
     if fmt not in WRITE_FORMATS:
@@ -104,7 +117,7 @@ def write_sequence(
             frames_ids = (camera_frame or CAMERA_FRAME, odometry_child or camera_frame or CAMERA_FRAME)
             with message_writer(target, fmt) as add:
                 _write_messages(add, checked, K, groundtruth, odometry, names, rgb_encoding, depth_encoding, odometry_type,
-                                frames_ids, transforms)
+                                frames_ids, transforms, depth_camera)
     return out
 
 
@@ -256,9 +269,13 @@ def _transform_stream(stream: TransformStream, first_stamp: float) -> _PoseStrea
 def _write_messages(add: AddMessage, frames: Iterable[Frame], K: np.ndarray, groundtruth: Trajectory | None,
                     odometry: Trajectory | None, topics: dict[str, str], rgb_encoding: str, depth_encoding: str,
                     odometry_type: str, frame_ids: tuple[str, str] = (CAMERA_FRAME, CAMERA_FRAME),
-                    transforms: Sequence[TransformStream] = ()) -> None:
+                    transforms: Sequence[TransformStream] = (), depth_camera: DepthCamera | None = None) -> None:
     """All messages in stamp order: pose samples up to each frame's stamp, then the frame's messages."""
     camera, child = frame_ids
+    depth_frame = depth_camera.frame if depth_camera is not None else camera
+    if depth_camera is not None and depth_camera.T_color_depth is not None:
+        mount = Trajectory.from_poses(np.zeros(1), np.asarray(depth_camera.T_color_depth, dtype=float)[None])
+        transforms = [*transforms, TransformStream(camera, depth_camera.frame, mount, static=True)]
     streams = []
     if groundtruth is not None:
         streams.append(_PoseStream(topics["groundtruth"], lambda t, T: (rm.POSE_STAMPED, rm.pose_stamped_fields(t, WORLD_FRAME, T)), groundtruth))
@@ -273,7 +290,10 @@ def _write_messages(add: AddMessage, frames: Iterable[Frame], K: np.ndarray, gro
         height, width = frame.rgb.shape[:2]
         add(topics["camera_info"], rm.CAMERA_INFO, rm.camera_info_fields(t, camera, K, width, height), t)
         add(topics["rgb"], *_rgb_message(t, frame.rgb, rgb_encoding, camera), t)
-        add(topics["depth"], *_depth_message(t, frame.depth, depth_encoding, camera), t)
+        add(topics["depth"], *_depth_message(t, frame.depth, depth_encoding, depth_frame), t)
+        if depth_camera is not None and depth_camera.K is not None:
+            info = rm.camera_info_fields(t, depth_frame, np.asarray(depth_camera.K, dtype=float), width, height)
+            add(topics["depth_camera_info"], rm.CAMERA_INFO, info, t)
         if odometry is None and frame.odometry is not None:
             add(topics["odometry"], *_odometry_message(t, np.asarray(frame.odometry), odometry_type, child), t)
     for stream in streams:
