@@ -25,6 +25,7 @@ UNITS = {
 COORDINATE_FRAMES = {
     "trajectory.tum, odometry.tum": "T_world_cam of the camera optical frame; world = the odometry's frame",
     "landmarks.json": "positions in the world frame",
+    "ape_vs_groundtruth": "against `groundtruth`, T_world_cam of the camera optical frame (its source, and how it is the camera's)",
 }
 
 Count = Annotated[int, Field(ge=0)]
@@ -41,6 +42,7 @@ class SlamReport(Open):
     version: Literal[1]
     backend: str
     odometry: str
+    groundtruth: str | None = None  # where the ground truth of ape_vs_groundtruth came from
     keyframes: KeyframeCounts
     landmarks: Count
     complete: bool | None = None
