@@ -317,8 +317,7 @@ class RosSequence(IndexedSequence):
         info_topic, info = self._depth_camera_info(depth_frame)
         linked = bool(tf) and tf.has_frame(rgb_frame) and tf.has_frame(depth_frame) and tf.connected(rgb_frame, depth_frame)
         if not linked:
-            if info is not None and not np.allclose(self._registration_from(info_topic, info, np.eye(4), "").K_depth, self._K,
-                                                    rtol=1e-6, atol=1e-6):
+            if info is not None and not np.allclose(self._depth_intrinsics(info_topic, info)[0], self._K, rtol=1e-6, atol=1e-6):
                 raise InputError(self.source.path, f"{where}: its CameraInfo {info_topic} has another K than the colour's, "
                                  f"and no TF links frame {depth_frame} to {rgb_frame}: registering it needs T_color_depth on /tf_static")
             return None  # nothing says the two differ: taken as registered
@@ -336,15 +335,18 @@ class RosSequence(IndexedSequence):
                              f"no sensor_msgs/CameraInfo with frame_id {depth_frame} (CameraInfo topics: "
                              f"{', '.join(self._camera_info_topics()) or 'none'}); or record the driver's registered "
                              "depth (depth_registered, aligned_depth_to_color)")
-        return self._registration_from(info_topic, info, T, f"{depth_frame} -> {rgb_frame}, {apart}")
+        K, undistort = self._depth_intrinsics(info_topic, info)
+        what = f"registered to colour ({depth_frame} -> {rgb_frame}, {apart}; K from {info_topic})"
+        return DepthRegistration(K, T, self._K, what, undistort)
 
-    def _registration_from(self, topic: str, info: Any, T: np.ndarray, what: str) -> DepthRegistration:
+    def _depth_intrinsics(self, topic: str, info: Any) -> tuple[np.ndarray, Undistorter | None]:
+        """The depth camera's K, and the undistortion of its own images where its CameraInfo has a distortion."""
         try:
             K, (model, coeffs) = camera_matrix(info), distortion(info)
+            undistort = Undistorter(model, coeffs, K, int(info.width), int(info.height)) if np.any(coeffs != 0) else None
         except (MessageError, AttributeError, ValueError) as exc:
-            raise self.source.error(topic, f"frame_id {header_frame(info)}: {exc}") from None
-        undistort = Undistorter(model, coeffs, K, int(info.width), int(info.height)) if np.any(coeffs != 0) else None
-        return DepthRegistration(K, T, self._K, f"registered to colour ({what}; K from {topic})", undistort)
+            raise self.source.error(topic, f"frame_id {_header_frame(info)}: {exc}") from None
+        return K, undistort
 
     def _camera_info_topics(self) -> list[str]:
         return sorted(n for n, t in self.source.topics.items() if t.msgtype == CAMERA_INFO)

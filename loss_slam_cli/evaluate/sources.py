@@ -49,7 +49,8 @@ def load_reference(
     with open_sequence(path, dataset or DatasetConfig()) as sequence:
         groundtruth = sequence.groundtruth
     if groundtruth is None or len(groundtruth) == 0:
-        raise InputError(path, "the dataset has no ground truth (for a bag, choose it with --ref-topic)")
+        raise InputError(path, "the dataset has no ground truth (for a bag, choose it with --ref-topic, "
+                               "--groundtruth-topic or --groundtruth-frame)")
     return groundtruth, "dataset"
 
 
