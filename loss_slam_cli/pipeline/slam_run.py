@@ -158,8 +158,6 @@ def _checked_dataset(
             preflight.check_odometry(cfg, sequence)
         if require_groundtruth and sequence.groundtruth is None:
             raise InputError(dataset_path, f"no ground truth: {require_groundtruth}")
-        if sequence.groundtruth is not None and sequence.groundtruth_source:
-            _log.warning(f"ground truth: {sequence.groundtruth_source}")
         if front_end:
             preflight.check_intrinsics(sequence, str(dataset_path))
         dataset_format = str(getattr(sequence, "format", "") or cfg.dataset.format)
@@ -272,6 +270,8 @@ def _write_run(dataset_path: Path, layout: RunLayout, cfg: Config, run: Finished
     )
     if run.groundtruth is not None:
         report["groundtruth"] = run.groundtruth_source or "the dataset's"
+        if run.groundtruth_source and not run.groundtruth_source.startswith("file "):  # a choice among a recording's
+            _log.warning(f"ground truth: {run.groundtruth_source}")
         report["ape_vs_groundtruth"] = {
             "estimate": ape_summary(run.groundtruth, result.trajectory, cfg.eval.t_max_diff),
             "odometry": ape_summary(run.groundtruth, result.odometry, cfg.eval.t_max_diff),
