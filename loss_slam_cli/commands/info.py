@@ -24,7 +24,7 @@ def _stamp(t: float | None) -> str:
 def _poses(entry: dict[str, Any] | None) -> str:
     if entry is None:
         return "no"
-    return f"yes: {entry['poses']} poses from {entry['source']}"
+    return f"yes: {entry['poses']} poses from {entry.get('choice') or entry['source']}"
 
 
 def render(summary: dict[str, Any]) -> None:
@@ -60,6 +60,8 @@ def render(summary: dict[str, Any]) -> None:
         rows.append(("slam odometry", summary["odometry_source"]))
     if summary.get("camera_frame"):
         rows.append(("camera frame", summary["camera_frame"]))
+    if summary.get("depth_registration"):
+        rows.append(("depth", summary["depth_registration"]))
     for key, value in rows:
         overview.add_row(key, value)
     import sys
@@ -121,7 +123,7 @@ def register(app: typer.Typer) -> None:
         dataset: DatasetConfig = None,  # type: ignore[assignment]
     ) -> None:
         """Show what a dataset holds: reader, frames, time span and rate, resolution, intrinsics, topics,
-        ground truth and odometry.
+        the TF tree, ground truth (and how it is the camera's pose) and the odometry slam would use.
 
         Examples:
 
@@ -137,6 +139,7 @@ def register(app: typer.Typer) -> None:
             summary = seq.describe()
             summary["tf"] = _tf_summary(seq)
             summary["camera_frame"] = seq.camera_frame
+            summary["depth_registration"] = getattr(seq, "depth_registration", "")
             summary["odometry_source"] = _odometry_source(seq, dataset, ctx.obj.slam if ctx.obj else None)
         if json_output:
             typer.echo(json.dumps(summary, indent=2))
