@@ -34,7 +34,7 @@ DATASET_OPTIONS: dict[str, tuple[type, Any]] = {
     "odometry_topic": (str, typer.Option("--odometry-topic", help="Odometry, PoseStamped, PoseWithCovarianceStamped, TransformStamped or /tf topic.", rich_help_panel=PANEL)),
     "odometry_frames": (str, typer.Option("--odometry-frames", help="PARENT,CHILD transform when --odometry-topic is a tf topic (e.g. odom,base_link).", rich_help_panel=PANEL)),
     "groundtruth_topic": (str, typer.Option("--groundtruth-topic", help="Ground-truth pose topic (default: a pose topic named *groundtruth*).", rich_help_panel=PANEL)),
-    "groundtruth_frames": (str, typer.Option("--groundtruth-frames", help="PARENT,CHILD transform when --groundtruth-topic is a tf topic.", rich_help_panel=PANEL)),
+    "groundtruth_frames": (str, typer.Option("--groundtruth-frames", hidden=True, help="PARENT,CHILD edge when --groundtruth-topic is a tf topic (older form of --groundtruth-frame, which follows whole chains).", rich_help_panel=PANEL)),
     "groundtruth_frame": (str, typer.Option("--groundtruth-frame", help="Ground truth from the TF chain PARENT -> CHILD, e.g. world (CHILD: the camera frame) or world,kinect (motion capture).", rich_help_panel=PANEL)),
     "sync_tolerance": (float, typer.Option("--sync-tolerance", help=f"Max RGB<->depth (and odometry) stamp difference in seconds (default {DatasetConfig().sync_tolerance}).", rich_help_panel=PANEL)),
     "intrinsics": (str, typer.Option("--intrinsics", help="fx,fy,cx,cy in pixels; wins over calibration files and CameraInfo.", rich_help_panel=PANEL)),
