@@ -15,7 +15,8 @@ from typing import Any
 from pydantic import BaseModel
 
 from loss_slam_cli.atomic import write_text_atomic
-from loss_slam_cli.formats import detections, landmarks, report
+from loss_slam_cli.formats import associations, detections, landmarks, report
+from loss_slam_cli.formats.associations import AssociationsHeader, DetectionAssociation
 from loss_slam_cli.formats.config_sections import section_model
 from loss_slam_cli.formats.detections import DetectionsHeader, FrameRecord
 from loss_slam_cli.formats.encoder_model import EncoderModelManifest
@@ -23,6 +24,7 @@ from loss_slam_cli.formats.external_detections import ExternalDocument, External
 from loss_slam_cli.formats.features import FeatureManifest
 from loss_slam_cli.formats.landmarks import LandmarksDocument
 from loss_slam_cli.formats.report import SlamReport
+from loss_slam_cli.formats.run_record import RunRecord
 
 DRAFT = "https://json-schema.org/draft/2020-12/schema"
 
@@ -90,10 +92,18 @@ def schemas() -> dict[str, dict[str, Any]]:
         "features-manifest": _document("features-manifest", FeatureManifest, "RUN/features/manifest.json, written by extract."),
         "landmarks": _document("landmarks", LandmarksDocument, "RUN/landmarks.json, written by slam."
                                 + _units(landmarks.UNITS, landmarks.COORDINATE_FRAMES)),
+        "associations": _lines(
+            "associations", "loss-slam/associations v1 (JSON Lines)",
+            "RUN/associations.jsonl, written by slam. Line 1 is a `header`, every next line a `detection`: what became "
+            "of one object of detections.jsonl (its landmark in landmarks.json, the gates, mixture weights)."
+            + _units(associations.UNITS, associations.COORDINATE_FRAMES),
+            header=AssociationsHeader, detection=DetectionAssociation),
         "slam-report": _document("slam-report", SlamReport, "RUN/report.json, written by slam (open-ended)."
                                    + _units(report.UNITS, report.COORDINATE_FRAMES)),
         "encoder-model": _document("encoder-model", EncoderModelManifest,
                                    "<weights>.json beside a ViT trained by train-encoder (and the shipped models)."),
+        "run": _document("run", RunRecord, "RUN/run.json, written by the first stage of a run: the dataset and the "
+                         "resolved settings of each stage run so far (each section as in the config)."),
         "config": _config(),
     }
     return {f"{name}.schema.json": schema for name, schema in docs.items()}

@@ -20,7 +20,7 @@ import numpy as np
 
 from loss_slam_cli import __version__
 from loss_slam_cli.config import Config, SlamConfig
-from loss_slam_cli.detections import DetectionsFile, read_detections, within_range
+from loss_slam_cli.detections import DetectionsFile, keep_within_range, read_detections
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.pipeline import preflight
 from loss_slam_cli.pipeline.accuracy import ape_summary
@@ -41,6 +41,7 @@ from loss_slam_cli.odometry.keyframes import parse_odometry_spec
 from loss_slam_cli.trajectory import Trajectory
 
 ORACLE_FILE = "detections_oracle.jsonl"
+_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -138,6 +139,7 @@ class PreparedRun:
     focal_length: float
     dataset_format: str
     seconds: dict[str, float]
+    groundtruth_source: str = ""
 
 
 @contextmanager
@@ -184,13 +186,13 @@ def prepare_run(
         detections = read_detections(det_path)
         if not detections.frames:
             raise InputError(det_path, "no frames in the detections file")
-        for f in detections.frames:  # beyond --max-depth is no reading, for given detections too
-            f.objects[:] = within_range(f.objects, cfg.dataset.max_depth)
+        keep_within_range(detections.frames, cfg.dataset.max_depth)  # beyond --max-depth is no reading, for given detections too
         odometry = _odometry(cfg, sequence, detections) if with_odometry else None
         focal = focal_length(cfg.slam, detections, sequence.K)
-        groundtruth = sequence.groundtruth
+        groundtruth, groundtruth_source = sequence.groundtruth, sequence.groundtruth_source
     seconds = {"front_end" if given is None else "load_dataset": t1 - t0, "load_detections_and_odometry": time.perf_counter() - t1}
-    return PreparedRun(detections, det_path, det_source, groundtruth, odometry, focal, dataset_format, seconds)
+    return PreparedRun(detections, det_path, det_source, groundtruth, odometry, focal, dataset_format, seconds,
+                       groundtruth_source)
 
 
 def run_slam(
@@ -219,7 +221,8 @@ def run_slam(
     result = _back_end(prep.detections, prep.odometry, params, progress, on_keyframe)
     stages = dict(prep.seconds, **{f"loop.{k}": v for k, v in result.stage_seconds.items()})
     finished = FinishedRun(prep.detections, prep.detections_path, prep.detections_source, prep.groundtruth,
-                           prep.odometry, params, result, stages, time.perf_counter() - t2, prep.focal_length)
+                           prep.odometry, params, result, stages, time.perf_counter() - t2, prep.focal_length,
+                           prep.groundtruth_source)
     return _write_run(dataset_path, layout, cfg, finished, prep.dataset_format)
 
 
@@ -235,6 +238,7 @@ class FinishedRun:
     stages: dict[str, float]
     loop_seconds: float
     focal_length: float
+    groundtruth_source: str = ""
     realtime: dict[str, Any] | None = None  # what a real-time replay skipped, and its lag
 
 
@@ -247,7 +251,7 @@ def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: 
     t0 = time.perf_counter()
     realtime = RealtimeOptions(cfg.slam.realtime_rate, cfg.slam.realtime_queue) if cfg.slam.realtime else None
     with _checked_dataset(dataset_path, layout, cfg, True, on_ready) as (sequence, dataset_format):
-        groundtruth = sequence.groundtruth
+        groundtruth, groundtruth_source = sequence.groundtruth, sequence.groundtruth_source
         focal = focal_from_header(cfg.slam, {}, sequence.K)  # segment's detections header names no intrinsics
 
         def params_for(manifest: dict[str, Any]) -> SlamParams:  # from what segment's detections header will say
@@ -257,7 +261,7 @@ def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: 
     stages = {"front_end_and_back_end_streamed": time.perf_counter() - t0, **{f"loop.{k}": v for k, v in out.result.stage_seconds.items()}}
     source = "front end (RUN/detections.jsonl), streamed" + (", real time" if realtime else "")
     finished = FinishedRun(out.detections, out.detections_path, source, groundtruth, out.odometry, out.params, out.result,
-                           stages, out.seconds, focal, out.realtime)
+                           stages, out.seconds, focal, groundtruth_source, out.realtime)
     return _write_run(dataset_path, layout, cfg, finished, dataset_format)
 
 
@@ -278,6 +282,9 @@ def _write_run(dataset_path: Path, layout: RunLayout, cfg: Config, run: Finished
         report["realtime"] = run.realtime
         logging.getLogger(__name__).warning(notice(run.realtime))
     if run.groundtruth is not None:
+        report["groundtruth"] = run.groundtruth_source or "the dataset's"
+        if run.groundtruth_source and not run.groundtruth_source.startswith("file "):  # a choice among a recording's
+            _log.warning(f"ground truth: {run.groundtruth_source}")
         report["ape_vs_groundtruth"] = {
             "estimate": ape_summary(run.groundtruth, result.trajectory, cfg.eval.t_max_diff),
             "odometry": ape_summary(run.groundtruth, result.odometry, cfg.eval.t_max_diff),
@@ -286,7 +293,8 @@ def _write_run(dataset_path: Path, layout: RunLayout, cfg: Config, run: Finished
         f"loss-slam {__version__} slam: backend {backend_label(params)}, "
         f"odometry {odometry.label}, detections {run.detections_path}\nT_world_cam of the camera optical frame, t tx ty tz qx qy qz qw"
     )
-    paths = write_outputs(layout, result, run.detections.latent_dim, header, report, run.groundtruth, cfg.slam.map_png)
+    paths = write_outputs(layout, result, run.detections.latent_dim, header, report, run.groundtruth, cfg.slam.map_png,
+                          (run.detections, run.detections_path))
     return SlamRun(result, report, paths, dataset_format)
 
 
