@@ -2,6 +2,11 @@
 
     python bench/stream_memory.py [--seed 9177] [--keyframes 1800] [--every 50] [--warmup 300]
                                   [--trace] [--out bench/results/stream_memory.json]
+    python bench/stream_memory.py --backend-only   # the back end alone, added to the same JSON
+
+`--backend-only` feeds the incremental back end (EM) oracle detections of a sim world of the same seed and
+length (no images, no front end) and samples its RSS the same way: the part of the growth that is the back
+end's own state (iSAM2 keeps every pose and factor; the map and the per-observation records grow with it).
 
 The whole pipeline streams (offline encoder and the fast preset at a small resolution, so it finishes in
 minutes); at every sample the process's RSS and the live frames / feature objects are recorded. Growth is the
@@ -92,6 +97,39 @@ class Sampler:
         return [{"where": str(s.traceback), "grew_kb": round(s.size_diff / 1024, 1), "count_diff": s.count_diff} for s in stats[:12]]
 
 
+def backend_alone(seed: int, keyframes: int, every: int, warmup: int) -> dict:
+    import numpy as np
+
+    from loss_slam_cli.odometry.keyframes import OdometrySpec, keyframe_odometry
+    from loss_slam_cli.pipeline.backend_loop import odometry_noise
+    from loss_slam_cli.pipeline.slam_run import slam_params
+    from loss_slam_cli.sim.generate import robot_trajectory
+    from loss_slam_cli.sim.oracle import oracle_detections
+    from loss_slam_cli.sim.render import default_intrinsics
+    from loss_slam_cli.sim.world import make_world
+    from loss_slam_cli.slam.backend import Backend
+
+    K = default_intrinsics(320, 240)
+    world = make_world(seed, 20)
+    gt = robot_trajectory(world, SimConfig(seed=seed, frames=keyframes, objects=20))
+    frames = oracle_detections(world.objects, gt.timestamps, gt.poses(), K, (320, 240), seed=seed, max_range=6.0)
+    odometry = keyframe_odometry(OdometrySpec("noisy-gt", multiplier=2, seed=0), gt.timestamps, dataset_odometry=None,
+                                 groundtruth=gt, sigma_rotation=0.0, sigma_translation=0.0, noisy_gt_base_std=0.001, max_gap=1.0)
+    backend = Backend(slam_params(SlamConfig(), float(K[0, 0])), int(len(frames[0].objects[0].latent)) if frames[0].objects else 64,
+                      odometry_noise(odometry))
+    samples = []
+    for k, f in enumerate(frames):
+        backend.add_keyframe(f.timestamp, odometry.poses[k], f.objects, f.frame_index)
+        if (k + 1) % every == 0:
+            gc.collect()
+            samples.append({"keyframes": k + 1, "rss_mb": round(rss_mb(), 1)})
+    after = [s for s in samples if s["keyframes"] >= warmup]
+    per_keyframe = slope([s["keyframes"] for s in after], [s["rss_mb"] for s in after])
+    return {"detections_per_keyframe": round(float(np.mean([len(f.objects) for f in frames])), 2),
+            "rss_growth_mb_per_100_keyframes": None if per_keyframe is None else round(100 * per_keyframe, 3),
+            "samples": samples}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=9177)
@@ -101,9 +139,16 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=50)
     ap.add_argument("--warmup", type=int, default=300)
     ap.add_argument("--trace", action="store_true")
+    ap.add_argument("--backend-only", action="store_true")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "stream_memory.json")
     args = ap.parse_args()
     machine = machine_info()
+    if args.backend_only:
+        doc = json.loads(args.out.read_text()) if args.out.is_file() else {}
+        doc["backend_alone"] = {"machine": machine, **backend_alone(args.seed, args.keyframes, args.every, args.warmup)}
+        args.out.write_text(json.dumps(doc, indent=1) + "\n")
+        print(json.dumps({k: v for k, v in doc["backend_alone"].items() if k not in ("samples", "machine")}))
+        return
     with tempfile.TemporaryDirectory() as tmp:
         world = Path(tmp) / "world"
         generate(world, SimConfig(seed=args.seed, frames=args.keyframes, width=args.width, height=args.height))
