@@ -1,13 +1,14 @@
 """k-means of one frame's descriptors on a torch device (`--device cuda`): the same contract as cluster._kmeans.
 
-The descriptors go to the device once per frame; every fit of the elbow search (each k, each restart) and the
-assignment of all descriptors run there, and only the k centroids, the labels and the SSD come back. A training
-set larger than k * 256 is subsampled as faiss does it; each restart starts from the k training vectors faiss
-starts from (its rand_perm, its seeds: the elbow search is
-sensitive to which local minimum a fit of a small k settles in, so the starts must be faiss'), Lloyd iterations (at most `niter`, ending once the
-objective stops falling), an empty cluster takes over the training vector farthest from its centroid, and
-the restart with the lowest objective is kept. Centroids differ from faiss' in the last digits and, on data
-without clear clusters, a fit may settle elsewhere; the elbow rule that uses them is cluster.py's, unchanged. Where faiss was built with GPU support, cluster.py uses faiss' own GPU k-means instead.
+Used where faiss has no GPU support (with it, cluster.py runs faiss' own GPU k-means). The descriptors go to
+the device once per frame; every fit of the elbow search (each k, each restart) and the assignment of all
+descriptors run there, and only the k centroids, the labels and the SSD come back. The algorithm is faiss':
+a training set larger than k * 256 is subsampled as faiss does it; each restart starts from the k training
+vectors faiss starts from (its rand_perm and seeds: the elbow search is sensitive to which local minimum a
+fit of a small k settles in, so the starts must be faiss'); Lloyd iterations, at most `niter`, end once the
+objective stops falling; an empty cluster takes over the training vector farthest from its centroid; the
+restart with the lowest objective is kept. Centroids differ from faiss' in the last digits; the elbow rule
+that uses them is cluster.py's, unchanged.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 from loss_slam_cli.errors import UsageError
 
 _CONVERGED = 1e-6  # relative objective decrease that ends a restart
+MAX_POINTS_PER_CENTROID = 256  # faiss' default: a larger training set is subsampled to k * this
 
 
 def _squared_distances(x, centroids):
@@ -24,9 +26,6 @@ def _squared_distances(x, centroids):
 
     d = (x * x).sum(1, keepdim=True) - 2.0 * x @ centroids.T + (centroids * centroids).sum(1)[None, :]
     return torch.clamp_min(d, 0.0)
-
-
-MAX_POINTS_PER_CENTROID = 256  # faiss' default: a larger training set is subsampled to k * this
 
 
 def _faiss_perm(n: int, seed: int) -> np.ndarray:
