@@ -182,3 +182,15 @@ def test_skipped_keyframes_are_simply_not_keyframes(world, batch_run, tmp_path, 
         backend.add_keyframe(f.timestamp, full.poses[k], within_range(f.objects, CFG.dataset.max_depth), f.frame_index)
     body = [line for line in (run / "trajectory.tum").read_text().splitlines() if not line.startswith("#")]
     assert body == [line for line in format_tum(backend.finish().trajectory).splitlines() if not line.startswith("#")]
+
+
+def test_the_replay_pace_is_not_remembered_by_the_run(world, batch_run, tmp_path, capsys):
+    """`--realtime` is this command's choice: a later `slam --run RUN` runs at full speed, skipping nothing."""
+    run = tmp_path / "run"
+    code, _, err = run_cli(capsys, "slam", world, "--run", run, "--realtime-rate", "50", *OPTS)
+    assert code == 0, err
+    assert json.loads((run / "run.json").read_text())["config"]["slam"]["realtime"] is True  # recorded as run
+    code, _, err = run_cli(capsys, "slam", "--run", run, *OPTS)
+    assert code == 0, err
+    report = json.loads((run / "report.json").read_text())
+    assert not report.get("realtime") and report["keyframes"]["used"] == 10

@@ -7,7 +7,7 @@ given now (file or flag) that contradicts the record of the dataset or of a fini
 the run caches and cannot mix) is a one-line error naming the flag and the config key, or, with --overwrite,
 a fresh run: the cached outputs are removed and the new settings recorded over the old ones. [segment] and [slam] settings are
 remembered too but may change (segment's cache is keyed by its parameters, the back end reruns every time);
-the closed-set options are not carried over (they name one run's external file). The ground-truth options
+the closed-set options and the pace of a real-time replay are not carried over (they are this command's). The ground-truth options
 (`--groundtruth-topic`, `--groundtruth-frame(s)`) are carried but never conflict: one given now replaces
 the recorded ones.
 """
@@ -30,7 +30,8 @@ from loss_slam_cli.pipeline.layout import RunLayout
 
 CACHED_SECTIONS = ("dataset", "extract")  # their record, once made, binds the run
 RECORDED_SECTIONS = CACHED_SECTIONS + ("segment", "slam")
-NOT_CARRIED = {"segment": {"external_detections", "num_classes", "min_score", "max_time_diff", "save_masks"}}
+NOT_CARRIED = {"segment": {"external_detections", "num_classes", "min_score", "max_time_diff", "save_masks"},
+               "slam": {"realtime", "realtime_rate", "realtime_queue"}}  # a replay's pace is this command's choice
 # runtime choices that do not change a result, and so never contradict a record; the ground truth is no
 # input of any cached stage (it only scores the run), so another one is taken and recorded
 GROUNDTRUTH_KEYS = {"groundtruth_topic", "groundtruth_frames", "groundtruth_frame"}
