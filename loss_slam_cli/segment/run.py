@@ -35,6 +35,7 @@ from loss_slam_cli.input_files import sha256_file
 from loss_slam_cli.progress import StageProgress
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.segment.ground_truth import find_ground_truth, ground_truth_id
+from loss_slam_cli.segment.object_parts import join_parts, part_rules
 from loss_slam_cli.segment.presets import apply_preset
 from loss_slam_cli.segment.resample import resize_nearest
 
@@ -200,9 +201,11 @@ def _segment_frames(
     outputs_of: Callable[[int], list[Path]],
     compute: Callable[[int], tuple[FrameDetections, dict[str, Any]]],
     hooks: FrameHooks | None = None,
+    finish: Callable[[FrameDetections], FrameDetections] | None = None,
 ) -> list[FrameDetections]:
     """Each frame from the cache when its key matches and its extra outputs exist, else computed and cached.
-    `compute` returns the frame's detections and a summary whose "seconds" is its segmentation time."""
+    `compute` returns the frame's detections and a summary whose "seconds" is its segmentation time;
+    `finish` (cheap, deterministic) turns a cached or computed frame into its final detections."""
     results: dict[int, FrameDetections] = {}
     with StageProgress(label, total=len(indices), unit="keyframes", enabled=progress) as bar:
         for index in indices:
@@ -220,6 +223,8 @@ def _segment_frames(
                 report.seconds.append(float(summary["seconds"]))
             report.dropped_small += int(summary.get("dropped_small", 0))
             report.dropped_border += int(summary.get("dropped_border", 0))
+            if finish is not None:
+                fd = finish(fd)
             results[index] = fd
             if hooks is not None:
                 hooks.after(fd)
@@ -301,7 +306,9 @@ def _open_set(
         return fd, {**debug.summary(), "seconds": round(seconds, 6)}
 
     cache = _FrameCache(run_dir / "segments" / "open-set")
-    frames = _segment_frames(report, indices, "segment", progress, cache, key_of, outputs_of, compute, hooks)
+    parts = part_rules(cfg.preset)
+    frames = _segment_frames(report, indices, "segment", progress, cache, key_of, outputs_of, compute, hooks,
+                             finish=None if parts is None else lambda fd: join_parts(fd, parts)[0])
     latent_dim = next((len(o.latent) for f in frames for o in f.objects), 0)
     if latent_dim == 0:
         latent_dim = int(store.read(indices[0]).descriptors.shape[-1])
