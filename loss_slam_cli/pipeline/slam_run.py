@@ -62,7 +62,8 @@ def slam_params(cfg: SlamConfig, focal_length: float, header: dict[str, Any] | N
         grid_refresh_every=cfg.grid_refresh_every,
         confirm_observations=cfg.confirm_observations,
         confirm_window=cfg.confirm_window,
-        merge=MergeParams(cfg.merge, cfg.merge_beta, cfg.search_radius, cfg.merge_every, cfg.merge_max_co_observed),
+        merge=MergeParams(cfg.merge, cfg.merge_beta, cfg.search_radius, cfg.merge_every, cfg.merge_max_co_observed,
+                          cfg.merge_part_extent),
     )
 
 
