@@ -1,7 +1,7 @@
 """Front end to map on unseen sim worlds, per encoder (bench/results/front_end_map.json).
 
-    python bench/front_end_map.py                                  # seeds 4201-4203, classic and tiny_dino
-    python bench/front_end_map.py --seeds 4201 --encoders classic  # quicker
+    python bench/front_end_map.py                                  # worlds 4301 (plain), 4302 (photo), both encoders
+    python bench/front_end_map.py --seeds 4301 --encoders classic  # quicker; 4303:photo = world 4303, photo rooms
     python bench/front_end_map.py --work /tmp/fem                  # keep (and reuse) worlds and run folders
 
 For each world (the sample's shape: 84 keyframes at 5 Hz, 3 laps, 20 objects, 320x240, `loss-slam sim`) and
@@ -18,7 +18,9 @@ centroid in the sim's instance mask (None when the centroid is on the room, or t
 - APE (unaligned translation RMSE) of EM and of EM geometric-only against noisy-gt odometry x3
   (odometry seeds 1-3, medians), and the per-keyframe CPU time of the last 10 % over the first 10 %;
 each with the [slam] defaults and with the back end as it was before issue 15 (BEFORE).
-Worlds 4201-4203 are used by no test, default or training run (bench/latent_gate.py calibrates on 4101-4102).
+Worlds 4301-4302 are used by no test, default or training run, nor by an earlier bench (bench/latent_gate.py
+calibrates on 4101-4102; 4201-4202 were this bench's worlds before the part joining of segment/object_parts.py,
+and the worlds it was developed on). A seed "N:photo" makes world N with photographed room surfaces.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ from loss_slam_cli.slam.da_quality import association_quality, map_completeness 
 from loss_slam_cli.odometry.keyframes import OdometrySpec, keyframe_odometry  # noqa: E402
 from loss_slam_cli.trajectory import read_tum  # noqa: E402
 
-BENCH_SEEDS = (4201, 4202, 4203)
+BENCH_SEEDS = ("4301", "4302:photo")
 ENCODERS = ("classic", "tiny_dino")
 WORLD = {"frames": 84, "loops": 3, "objects": 20, "width": 320, "height": 240}
 ODOMETRY_SEEDS = (1, 2, 3)
@@ -66,16 +68,25 @@ def cli(*args: Any) -> None:
         raise SystemExit(f"loss-slam {' '.join(map(str, args))}: {r.stderr.strip()}")
 
 
-def make_world(work: Path, seed: int) -> Path:
-    out = work / "worlds" / f"s{seed}"
+def world_name(spec: str) -> tuple[int, str, str]:
+    """"4302:photo" -> (4302, "photo", "s4302-photo"); "4301" -> (4301, "plain", "s4301")."""
+    seed, _, texture = spec.partition(":")
+    texture = texture or "plain"
+    return int(seed), texture, f"s{seed}" + ("" if texture == "plain" else f"-{texture}")
+
+
+def make_world(work: Path, spec: str) -> Path:
+    seed, texture, name = world_name(spec)
+    out = work / "worlds" / name
     if not (out / "rgb.txt").is_file():
-        cli("sim", out, "--seed", seed, *(x for k, v in WORLD.items() for x in (f"--{k}", v)), "--force")
+        cli("sim", out, "--seed", seed, *(x for k, v in WORLD.items() for x in (f"--{k}", v)),
+            "--room-texture", texture, "--force")
     return out
 
 
-def front_end(work: Path, world: Path, seed: int, encoder: str) -> tuple[Path, float | None]:
+def front_end(work: Path, world: Path, encoder: str) -> tuple[Path, float | None]:
     """RUN/detections.jsonl of this world and encoder (made when missing; resumable), and its wall time."""
-    run = work / "runs" / f"s{seed}-{encoder}"
+    run = work / "runs" / f"{world.name}-{encoder}"
     if (run / "detections.jsonl").is_file():
         return run / "detections.jsonl", None
     t0 = time.perf_counter()
@@ -204,7 +215,7 @@ def _medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, nargs="+", default=list(BENCH_SEEDS))
+    ap.add_argument("--seeds", nargs="+", default=list(BENCH_SEEDS), help="world seeds, N or N:photo")
     ap.add_argument("--encoders", nargs="+", default=list(ENCODERS))
     ap.add_argument("--work", type=Path, default=Path("/tmp/loss-slam-front-end-map"))
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="[slam] overrides, e.g. confirm_observations=3")
@@ -217,7 +228,7 @@ def main(argv: list[str] | None = None) -> None:
     for seed in args.seeds:
         world = make_world(args.work, seed)
         for encoder in args.encoders:
-            path, seconds = front_end(args.work, world, seed, encoder)
+            path, seconds = front_end(args.work, world, encoder)
             detections = read_detections(path)
             frames = label_detections(world, detections)
             fx = float(world_K(world)[0, 0])
@@ -231,7 +242,7 @@ def main(argv: list[str] | None = None) -> None:
             }
             results.append(entry)
             s = entry["slam"]
-            print(f"s{seed} {encoder}: det P/R {entry['detection']['precision']:.2f}/{entry['detection']['recall']:.2f} "
+            print(f"{world.name} {encoder}: det P/R {entry['detection']['precision']:.2f}/{entry['detection']['recall']:.2f} "
                   f"point err {points['median_3d_error_m']:.3f} m, assoc P/R {s['association_precision']:.3f}/{s['association_recall']:.3f}, "
                   f"mapped {s['objects_mapped_fraction']:.2f}, dup/obj {s['duplicate_landmarks_per_object']:.2f}, "
                   f"spurious {s['spurious_fraction']:.2f}, APE odo {s['odometry_ape_m']:.3f} EM {s['em_ape_m']:.3f} "
