@@ -219,15 +219,20 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--encoders", nargs="+", default=list(ENCODERS))
     ap.add_argument("--work", type=Path, default=Path("/tmp/loss-slam-front-end-map"))
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="[slam] overrides, e.g. confirm_observations=3")
+    ap.add_argument("--skip-missing", action="store_true",
+                    help="skip a world and encoder whose front end has not made detections yet (listed as skipped)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "front_end_map.json")
     args = ap.parse_args(argv)
     overrides = {k: json.loads(v) if v[:1].isdigit() or v in ("true", "false") else v for k, v in (s.split("=", 1) for s in args.set)}
     from machine_info import machine_info
 
-    results = []
+    results, skipped = [], []
     for seed in args.seeds:
         world = make_world(args.work, seed)
         for encoder in args.encoders:
+            if args.skip_missing and not (args.work / "runs" / f"{world.name}-{encoder}" / "detections.jsonl").is_file():
+                skipped.append(f"{seed} {encoder}")
+                continue
             path, seconds = front_end(args.work, world, encoder)
             detections = read_detections(path)
             frames = label_detections(world, detections)
@@ -264,7 +269,7 @@ def main(argv: list[str] | None = None) -> None:
         "bench": "front_end_map", "date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine_info(),
         "settings": {"world": WORLD, "seeds": args.seeds, "odometry": "noisy-gt x3, seeds " + ", ".join(map(str, ODOMETRY_SEEDS)),
                      "slam_overrides": overrides, "front_end": "loss-slam slam defaults (paper presets)", "min_cover": MIN_COVER},
-        "summary": summary, "results": results,
+        "summary": summary, "skipped": skipped, "results": results,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.out, json.dumps(doc, indent=1) + "\n")
