@@ -16,7 +16,8 @@ centroid in the sim's instance mask (None when the centroid is on the room, or t
 - the map (report.json's fields): association precision/recall, objects mapped, landmarks per object,
   spurious landmarks, merges;
 - APE (unaligned translation RMSE) of EM and of EM geometric-only against noisy-gt odometry x3
-  (odometry seeds 1-3, medians), and the per-keyframe CPU time of the last 10 % over the first 10 %;
+  (odometry seeds 1-3, medians), and the per-keyframe CPU time of the last 10 % over the first 10 % (the
+  first keyframes have no map yet) and over the middle 10 %;
 each with the [slam] defaults and with the back end as it was before issue 15 (BEFORE).
 Worlds 4301-4302 are used by no test, default or training run, nor by an earlier bench (bench/latent_gate.py
 calibrates on 4101-4102; 4201-4202 were this bench's worlds before the part joining of segment/object_parts.py,
@@ -192,6 +193,8 @@ def back_end(world: Path, detections: DetectionsFile, frames: list[FrameDetectio
                 cpu = result.keyframe_cpu_seconds
                 n = max(1, len(cpu) // 10)
                 row["per_keyframe_cpu_last_over_first"] = float(cpu[-n:].mean() / cpu[:n].mean())
+                mid = len(cpu) // 2 - n // 2  # the middle 10 %: the map is built, the laps go on
+                row["per_keyframe_cpu_last_over_middle"] = float(cpu[-n:].mean() / cpu[mid:mid + n].mean())
         runs.append(row)
     return {"per_odometry_seed": runs, **_medians(runs)}
 
@@ -210,6 +213,7 @@ def _medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "spurious_fraction": med(lambda r: r["map"]["spurious_fraction"]),
         "map_landmarks": med(lambda r: r["map"]["map_landmarks"]),
         "per_keyframe_cpu_last_over_first": med(lambda r: r["per_keyframe_cpu_last_over_first"]),
+        "per_keyframe_cpu_last_over_middle": med(lambda r: r["per_keyframe_cpu_last_over_middle"]),
     }
 
 
