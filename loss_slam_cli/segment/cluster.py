@@ -13,13 +13,20 @@ If no k satisfies the test, k_max is taken. A k is never tried when the training
 vectors, and a perfect fit (SSD[k-1] ~ 0, float rounding) stops the search at k - 1: there is nothing
 left to explain.
 
-Cost: faiss 1.16 ends a run once it has converged (ClusteringParameters.early_stop_threshold), so `niter`
-is only a cap (these small training sets converge in a few iterations); each of the `nredo` restarts
-costs a full run, for every k tried.
+Cost: faiss 1.16 ends a run once it has converged, so `niter` is only a cap (these small training sets
+converge in a few iterations); each of the `nredo` restarts costs a full run, for every k tried.
+
+Restarts in parallel, same result: faiss' restart r of a `nredo` run is a one-restart run seeded
+seed + r * 15486557, and the best (lowest final objective, the first on a tie) is kept. When faiss does not
+subsample the training set (k * max_points_per_centroid >= its size; the subsample is drawn from the seed)
+the restarts are run here as one-restart runs on `threads` threads, each on one OpenMP thread, and the same
+best is kept: the centroids are bit-identical to faiss' own nredo loop, whatever the thread count
+(tests/test_segment_cluster.py). Smaller k (subsampled) run faiss' loop on one thread.
 """
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,14 +60,38 @@ def l2_normalise(x: np.ndarray, axis: int = -1) -> np.ndarray:
     return x / np.maximum(norm, np.float32(1e-12))
 
 
-def _kmeans(train: np.ndarray, everything: np.ndarray, k: int, niter: int, nredo: int, seed: int):
+_REDO_SEED_STEP = 15486557  # faiss Clustering: restart r draws its initial centroids with seed + 1 + r * this
+_MAX_POINTS_PER_CENTROID = 256  # faiss' default: larger training sets are subsampled to k * this
+
+
+def _train(train: np.ndarray, k: int, niter: int, nredo: int, seed: int) -> tuple[np.ndarray, float]:
+    """One faiss training on this thread's single OpenMP thread: (centroids (k, D), final objective)."""
     import faiss
 
-    # min_points_per_centroid only controls a warning on stderr; everything else is faiss' default.
-    km = faiss.Kmeans(train.shape[1], k, niter=niter, nredo=nredo, seed=seed, min_points_per_centroid=1)
-    km.train(train)
-    sq_dist, labels = km.index.search(everything, 1)
-    return km.centroids.copy(), labels[:, 0].astype(np.int64), float(sq_dist.astype(np.float64).sum())
+    faiss.omp_set_num_threads(1)  # per thread: worker threads start at the machine's core count
+    clus = faiss.Clustering(train.shape[1], k)
+    clus.niter, clus.nredo, clus.seed = niter, nredo, seed
+    clus.min_points_per_centroid = 1  # only controls a warning on stderr; everything else is faiss' default
+    clus.max_points_per_centroid = _MAX_POINTS_PER_CENTROID
+    clus.train(train, faiss.IndexFlatL2(train.shape[1]))
+    stats = clus.iteration_stats
+    return faiss.vector_to_array(clus.centroids).reshape(k, -1), float(stats.at(stats.size() - 1).obj)
+
+
+def _kmeans(train: np.ndarray, everything: np.ndarray, k: int, niter: int, nredo: int, seed: int, pool):
+    """faiss k-means with nredo restarts (in `pool` when given and faiss would not subsample), then every
+    descriptor's nearest centroid: (centroids, labels, SSD)."""
+    import faiss
+
+    if pool is None or nredo == 1 or k * _MAX_POINTS_PER_CENTROID < len(train):
+        centroids, _ = _train(train, k, niter, nredo, seed)
+    else:
+        runs = list(pool.map(lambda r: _train(train, k, niter, 1, seed + r * _REDO_SEED_STEP), range(nredo)))
+        centroids = runs[int(np.argmin([obj for _, obj in runs]))][0]
+    index = faiss.IndexFlatL2(train.shape[1])
+    index.add(centroids)
+    sq_dist, labels = index.search(everything, 1)
+    return centroids, labels[:, 0].astype(np.int64), float(sq_dist.astype(np.float64).sum())
 
 
 def cluster_descriptors(
@@ -87,7 +118,8 @@ def cluster_descriptors(
         return Clustering(labels=np.zeros(0, np.int64), centroids=np.zeros((0, x.shape[1]), np.float32), ssd=[])
     train = np.ascontiguousarray(x[::train_every])
     previous_threads = faiss.omp_get_max_threads()
-    faiss.omp_set_num_threads(threads)  # fixed thread count: same inputs -> bit-identical centroids
+    faiss.omp_set_num_threads(1)  # the searches too: one thread, as in every training
+    pool = ThreadPoolExecutor(threads) if threads > 1 else None
     try:
         fits: list[tuple[np.ndarray, np.ndarray]] = []
         ssd: list[float] = []
@@ -96,7 +128,7 @@ def cluster_descriptors(
             if k > len(train) or (ssd and ssd[-1] <= _PERFECT_FIT * len(x)):
                 chosen = k - 1
                 break
-            centroids, labels, s = _kmeans(train, x, k, niter, nredo, seed)
+            centroids, labels, s = _kmeans(train, x, k, niter, nredo, seed, pool)
             fits.append((centroids, labels))
             ssd.append(s)
             if k >= 2 and s > elbow_ratio * ssd[-2]:
@@ -105,6 +137,8 @@ def cluster_descriptors(
         if chosen is None:
             chosen = len(fits)
     finally:
+        if pool is not None:
+            pool.shutdown()
         faiss.omp_set_num_threads(previous_threads)
     centroids, labels = fits[chosen - 1]
     return Clustering(labels=labels, centroids=l2_normalise(centroids), ssd=ssd)
