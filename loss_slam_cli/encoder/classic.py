@@ -84,9 +84,9 @@ def pixel_channels(rgb: np.ndarray, chroma_weight: float) -> tuple[np.ndarray, n
     hi = (lo + 1) % ORIENTATION_BINS
     frac = (theta - np.floor(theta)).astype(np.float32)
     grad = np.zeros(L.shape + (ORIENTATION_BINS + 1,), dtype=np.float32)
-    rows, cols = np.indices(L.shape)
-    np.add.at(grad, (rows, cols, lo), mag * (1 - frac))
-    np.add.at(grad, (rows, cols, hi), mag * frac)
+    # lo != hi at every pixel, so each bin receives one share: writing it is adding it to zero
+    np.put_along_axis(grad, lo[:, :, None], (mag * (1 - frac))[:, :, None], axis=2)
+    np.put_along_axis(grad, hi[:, :, None], (mag * frac)[:, :, None], axis=2)
     grad[:, :, ORIENTATION_BINS] = mag
     return lab, grad
 
@@ -160,9 +160,14 @@ class ClassicEncoder:
         p = self.params
         border = np.concatenate([colour[0], colour[-1], colour[1:-1, 0], colour[1:-1, -1]])
         # distance of every cell to every border cell, in Lab; the percentile ignores a minority of border cells
-        flat = colour.reshape(-1, 3)
-        d2 = ((flat[:, None, :] - border[None, ::2, :]) ** 2).sum(-1)
-        contrast = np.sqrt(np.percentile(d2, p.border_percentile, axis=1)).reshape(grid)
+        flat, border = colour.reshape(-1, 3), np.ascontiguousarray(border[::2].T)
+        # squared distances summed channel by channel (the same float32 additions as a sum over the last axis,
+        # without its (cells, border, 3) temporary); the percentile runs along the border axis of a
+        # (border, cells) view, which numpy's percentile needs first and would otherwise copy into place
+        d2 = np.square(flat[:, 0:1] - border[0])
+        d2 += np.square(flat[:, 1:2] - border[1])
+        d2 += np.square(flat[:, 2:3] - border[2])
+        contrast = np.sqrt(np.percentile(d2.T, p.border_percentile, axis=0, overwrite_input=True)).reshape(grid)
         gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
         spectral = minmax(spectral_residual(gray, grid))
         contrast = minmax(contrast)
