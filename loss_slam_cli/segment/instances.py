@@ -87,20 +87,18 @@ def grabcut_refine(
     """
     import cv2
 
-    init = grabcut_init(mask, erosion_kernel, unsure)
-    is_fg = (init == cv2.GC_FGD) | (init == cv2.GC_PR_FGD)
-    if iterations <= 0 or not mask.any():
-        return is_fg
-    y0, y1, x0, x1 = 0, mask.shape[0], 0, mask.shape[1]
-    if roi_margin > 0:
-        ys, xs = np.nonzero(mask)
-        y0, y1 = max(int(ys.min()) - roi_margin, 0), min(int(ys.max()) + 1 + roi_margin, mask.shape[0])
-        x0, x1 = max(int(xs.min()) - roi_margin, 0), min(int(xs.max()) + 1 + roi_margin, mask.shape[1])
+    if iterations <= 0 or not mask.any() or roi_margin <= 0:
+        return _whole_image_grabcut(image, mask, erosion_kernel, iterations, seed, unsure)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    height, width = mask.shape
+    y0, y1 = max(int(rows[0]) - roi_margin, 0), min(int(rows[-1]) + 1 + roi_margin, height)
+    x0, x1 = max(int(cols[0]) - roi_margin, 0), min(int(cols[-1]) + 1 + roi_margin, width)
+    core = _region_init(mask, unsure, erosion_kernel, (y0, y1, x0, x1))
     scale = 1.0
-    if roi_margin > 0 and max_pixels > 0 and (y1 - y0) * (x1 - x0) > max_pixels:
+    if max_pixels > 0 and (y1 - y0) * (x1 - x0) > max_pixels:
         scale = float(np.sqrt(max_pixels / ((y1 - y0) * (x1 - x0))))
     if scale == 1.0:
-        labels = np.ascontiguousarray(init[y0:y1, x0:x1])
+        labels = core.copy()
         crop = np.ascontiguousarray(image[y0:y1, x0:x1])
     else:
         shape = (max(int(round((y1 - y0) * scale)), 1), max(int(round((x1 - x0) * scale)), 1))
@@ -109,15 +107,36 @@ def grabcut_refine(
         small_unsure = None if unsure is None else resize_nearest(unsure[y0:y1, x0:x1], shape)
         labels = grabcut_init(small, max(int(round(erosion_kernel * scale)), 1), small_unsure)
     if not _grabcut(crop, labels, iterations, seed):
-        return is_fg
+        return _whole_image_grabcut(image, mask, erosion_kernel, 0, seed, unsure)
     fg = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
     if scale != 1.0:
         up = cv2.resize(fg.astype(np.uint8) * 255, (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR)
-        core = init[y0:y1, x0:x1]
         fg = ((up >= 128) | (core == cv2.GC_FGD)) & (core != cv2.GC_BGD)
     out = np.zeros(mask.shape, bool)
     out[y0:y1, x0:x1] = fg
     return out
+
+
+def _region_init(mask: np.ndarray, unsure: np.ndarray | None, erosion_kernel: int, region) -> np.ndarray:
+    """grabcut_init(mask, erosion_kernel, unsure)[y0:y1, x0:x1], computed on the region grown by the kernel
+    only: erosion there is the whole image's (it looks at most kernel // 2 pixels away)."""
+    y0, y1, x0, x1 = region
+    wy0, wx0 = max(y0 - erosion_kernel, 0), max(x0 - erosion_kernel, 0)
+    wy1, wx1 = min(y1 + erosion_kernel, mask.shape[0]), min(x1 + erosion_kernel, mask.shape[1])
+    window = (slice(wy0, wy1), slice(wx0, wx1))
+    init = grabcut_init(mask[window], erosion_kernel, None if unsure is None else unsure[window])
+    return np.ascontiguousarray(init[y0 - wy0:y1 - wy0, x0 - wx0:x1 - wx0])
+
+
+def _whole_image_grabcut(image, mask, erosion_kernel: int, iterations: int, seed: int, unsure) -> np.ndarray:
+    """GrabCut on the whole image at its size (the authors'); the initialisation's FGD | PR_FGD when it
+    cannot run (no iterations, an empty mask, too few seeds)."""
+    import cv2
+
+    init = grabcut_init(mask, erosion_kernel, unsure)
+    if iterations > 0 and mask.any():
+        _grabcut(image, init, iterations, seed)  # in place; untouched when it cannot run
+    return (init == cv2.GC_FGD) | (init == cv2.GC_PR_FGD)
 
 
 def _grabcut(image: np.ndarray, labels: np.ndarray, iterations: int, seed: int) -> bool:
