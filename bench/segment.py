@@ -148,23 +148,28 @@ def background_detections(masks: list[np.ndarray], ids: np.ndarray) -> int:
     return sum(int(np.count_nonzero(ids[m] == 0) > 0.5 * np.count_nonzero(m)) for m in masks)
 
 
-def run_preset(frames, features, cfg: SegmentConfig) -> dict:
-    seconds, cpu_seconds, kmeans_seconds, ks = [], [], [], []
+def run_preset(frames, features, cfg: SegmentConfig, reference: list | None = None) -> tuple[dict, list]:
+    """The preset's figures on these frames, and per frame (clustering, instance masks) for `reference`:
+    another preset's, against which the chosen k, the clusters and the instances are compared."""
+    seconds, cpu_seconds, kmeans_seconds, kmeans_cpu, ks = [], [], [], [], []
     tp = found = n_det = n_eligible = n_background = 0
     ious: list[float] = []
     losses: Counter = Counter()
+    kept = []
     for (seed, rgb, depth, ids, _, K), feats in zip(frames, features):
         t0, c0 = time.perf_counter(), time.process_time()
         dets, debug = segment_frame(rgb, depth, K, feats, cfg)
         seconds.append(time.perf_counter() - t0)
         cpu_seconds.append(time.process_time() - c0)
         gh, gw = feats.grid_shape
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cluster_descriptors(feats.descriptors.reshape(gh * gw, -1), k_max=cfg.k_max, elbow_ratio=cfg.elbow_ratio,
                             elbow_pick=cfg.elbow_pick, train_every=cfg.train_every, niter=cfg.niter,
                             nredo=cfg.nredo, seed=cfg.seed, threads=cfg.threads)
         kmeans_seconds.append(time.perf_counter() - t0)
+        kmeans_cpu.append(time.process_time() - c0)
         ks.append(debug.clustering.k)
+        kept.append((debug.clustering, [inst.mask for inst in debug.instances]))
         masks = [resize_nearest(inst.mask, ids.shape) for inst, ok in zip(debug.instances, debug.lifted) if ok]
         eligible = eligible_objects(ids, feats.load_shape, cfg.min_area)
         a, b, c, i = match(masks, ids, eligible)
@@ -172,12 +177,14 @@ def run_preset(frames, features, cfg: SegmentConfig) -> dict:
         ious += i
         n_background += background_detections(masks, ids)
         losses += recall_losses(debug, ids, eligible, masks)
-    return {
+    out = {
         "seconds_per_frame_median": round(float(np.median(seconds)), 4),
         "seconds_per_frame_p90": round(float(np.percentile(seconds, 90)), 4),
         "cpu_seconds_per_frame_median": round(float(np.median(cpu_seconds)), 4),
         "kmeans_seconds_median": round(float(np.median(kmeans_seconds)), 4),
+        "kmeans_cpu_seconds_median": round(float(np.median(kmeans_cpu)), 4),
         "rest_seconds_median (GrabCut, components, lifting)": round(float(np.median(np.subtract(seconds, kmeans_seconds))), 4),
+        "rest_cpu_seconds_median (GrabCut, components, lifting)": round(float(np.median(np.subtract(cpu_seconds, kmeans_cpu))), 4),
         "k_median": float(np.median(ks)),
         "detections": n_det,
         "eligible_ground_truth": n_eligible,
@@ -187,6 +194,18 @@ def run_preset(frames, features, cfg: SegmentConfig) -> dict:
         "background_detections": n_background,
         "recall_losses": dict(sorted(losses.items())),
     }
+    if reference is not None:
+        out["against_reference"] = same_as(reference, kept)
+    return out, kept
+
+
+def same_as(reference: list, kept: list) -> dict:
+    """Frames whose elbow chose the reference's k, whose clusters (labels) and whose instances are the same."""
+    same_k = sum(a.k == b.k for (a, _), (b, _) in zip(reference, kept))
+    same_labels = sum(a.k == b.k and np.array_equal(a.labels, b.labels) for (a, _), (b, _) in zip(reference, kept))
+    same_instances = sum(len(ma) == len(mb) and all(np.array_equal(x, y) for x, y in zip(ma, mb))
+                         for (_, ma), (_, mb) in zip(reference, kept))
+    return {"frames": len(kept), "same_k": same_k, "same_clusters": same_labels, "same_instances": same_instances}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -203,6 +222,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--presets", default="authors,paper,fast")
     ap.add_argument("--variants", default="",
                     help="extra configurations over the paper defaults, ';'-separated FIELD=VALUE lists ('' for none)")
+    ap.add_argument("--reference", default="paper",
+                    help="preset run first whose k, clusters and instances the others are compared with")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "segment.json"))
     args = ap.parse_args(argv)
 
@@ -215,7 +236,9 @@ def main(argv: list[str] | None = None) -> None:
 
         encoder = build_encoder(ExtractConfig(encoder=args.encoder, weights=args.weights, preset=args.encoder_preset))
 
-    configs = {p: apply_preset(SegmentConfig(preset=p)) for p in args.presets.split(",") if p}
+    names = [p for p in args.presets.split(",") if p]
+    names.sort(key=lambda p: p != args.reference)  # the reference first
+    configs = {p: apply_preset(SegmentConfig(preset=p)) for p in names}
     for spec in filter(None, args.variants.split(";")):
         fields = dict(kv.split("=", 1) for kv in spec.split(","))
         typed = {k: type(getattr(SegmentConfig(), k))(v) for k, v in fields.items()}
@@ -239,8 +262,12 @@ def main(argv: list[str] | None = None) -> None:
                 "feature_seconds_per_frame": round(feature_seconds, 4),
                 "load_average_at_start": list(os.getloadavg()),
             }
+            kept: dict[str, list] = {}
             for name, cfg in configs.items():
-                results[label][name] = run_preset(frames, features, cfg)
+                ref = kept.get(args.reference) if name != args.reference else None
+                results[label][name], kept[name] = run_preset(frames, features, cfg, ref)
+                if ref is not None:
+                    results[label][name]["against_reference"]["reference"] = args.reference
                 print(label, name, json.dumps(results[label][name]), flush=True)
     info["load_average_at_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     for r in results.values():

@@ -100,3 +100,42 @@ def test_registered_for_extract_with_presets():
     assert enc.describe()["stride"] == 2 and enc.describe()["load_size"] == 100
     with pytest.raises(UsageError):
         build_encoder(ExtractConfig(encoder="classic", stride=9))
+
+
+def test_border_contrast_is_the_plain_formula():
+    # the saliency's border contrast is computed channel by channel; it must equal the direct expression
+    from loss_slam_cli.encoder.classic import minmax, spectral_residual
+
+    import cv2
+
+    rgb = (np.random.default_rng(4).random((140, 190, 3)) * 255).astype(np.uint8)
+    enc = ClassicEncoder()
+    colour = np.random.default_rng(5).random((30, 41, 3)).astype(np.float32)
+    border = np.concatenate([colour[0], colour[-1], colour[1:-1, 0], colour[1:-1, -1]])
+    d2 = ((colour.reshape(-1, 3)[:, None, :] - border[None, ::2, :]) ** 2).sum(-1)
+    contrast = np.sqrt(np.percentile(d2, enc.params.border_percentile, axis=1)).reshape(30, 41)
+    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+    w = enc.params.spectral_weight
+    expected = minmax((1.0 - w) * minmax(contrast) + w * minmax(spectral_residual(gray, (30, 41))))
+    np.testing.assert_array_equal(enc.saliency(rgb, colour, (30, 41)), expected)
+
+
+def test_orientation_shares_are_the_soft_histogram():
+    from loss_slam_cli.encoder.classic import ORIENTATION_BINS, pixel_channels
+
+    rgb = (np.random.default_rng(6).random((60, 80, 3)) * 255).astype(np.uint8)
+    lab, grad = pixel_channels(rgb, 2.0)
+    L = lab[:, :, 0]
+    import cv2
+
+    gx, gy = cv2.Sobel(L, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(L, cv2.CV_32F, 0, 1, ksize=3)
+    mag = np.sqrt(gx * gx + gy * gy)
+    theta = np.mod(np.arctan2(gy, gx), np.pi) / np.pi * ORIENTATION_BINS
+    lo = np.floor(theta).astype(np.int64) % ORIENTATION_BINS
+    frac = (theta - np.floor(theta)).astype(np.float32)
+    expected = np.zeros(L.shape + (ORIENTATION_BINS + 1,), np.float32)
+    rows, cols = np.indices(L.shape)
+    np.add.at(expected, (rows, cols, lo), mag * (1 - frac))
+    np.add.at(expected, (rows, cols, (lo + 1) % ORIENTATION_BINS), mag * frac)
+    expected[:, :, ORIENTATION_BINS] = mag
+    np.testing.assert_array_equal(grad, expected)

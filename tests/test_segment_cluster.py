@@ -92,3 +92,24 @@ def test_saliency_vote_uses_the_cluster_mean():
     assert np.isnan(mean[3])  # an empty cluster
     assert salient_clusters(mean, 0.11) == [1]  # 0.11 itself is not above the threshold
     assert salient_clusters(mean, 0.05) == [0, 1, 2]
+
+
+@pytest.mark.parametrize("n_clusters,nredo", [(3, 4), (6, 3)])
+def test_parallel_restarts_are_faiss_own_restart_loop_bit_for_bit(n_clusters, nredo):
+    # the restarts run as one-restart faiss runs (threads > 1) must keep exactly what faiss' nredo loop keeps,
+    # for every k the elbow tries (k <= 3 here is subsampled by faiss and runs its own loop)
+    import faiss
+
+    x, _, _ = blobs(n_clusters, n=4000, dim=32, noise=0.6, seed=3)
+    one = cluster_descriptors(x, nredo=nredo, threads=1)
+    two = cluster_descriptors(x, nredo=nredo, threads=2)
+    three = cluster_descriptors(x, nredo=nredo, threads=3)
+    for other in (two, three):
+        assert other.k == one.k and other.ssd == one.ssd
+        np.testing.assert_array_equal(other.centroids, one.centroids)
+        np.testing.assert_array_equal(other.labels, one.labels)
+    xn = l2_normalise(x)
+    faiss.omp_set_num_threads(1)
+    km = faiss.Kmeans(32, one.k, niter=300, nredo=nredo, seed=0, min_points_per_centroid=1)
+    km.train(np.ascontiguousarray(xn[::10]))
+    np.testing.assert_array_equal(one.centroids, l2_normalise(km.centroids))

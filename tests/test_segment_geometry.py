@@ -159,3 +159,21 @@ def test_lift_mask_on_the_object_window_equals_the_whole_image_computation():
         assert got.pixel == (float(xs.mean()), float(ys.mean())) and got.area == xs.size
         assert got.bbox == (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
         assert (got.depth, got.depth_spread) == stats
+
+
+@pytest.mark.parametrize("kernel", [3, 7, 8])
+def test_region_seeds_are_the_whole_image_seeds_there(kernel):
+    # GrabCut on a region takes its seeds from the region grown by the kernel: they must be the whole
+    # image's, also where "unsure" pixels (other salient clusters) lie just outside the region
+    from loss_slam_cli.segment.instances import _region_init
+
+    rng = np.random.default_rng(kernel)
+    mask = np.zeros((80, 100), bool)
+    mask[20:50, 30:60] = True
+    mask[22:26, 58:64] = True
+    unsure = rng.random((80, 100)) < 0.3
+    for region in ((10, 60, 20, 70), (0, 80, 0, 100), (18, 52, 28, 62), (0, 30, 50, 100)):
+        y0, y1, x0, x1 = region
+        whole = grabcut_init(mask, kernel, unsure)[y0:y1, x0:x1]
+        np.testing.assert_array_equal(_region_init(mask, unsure, kernel, region), whole)
+        np.testing.assert_array_equal(_region_init(mask, None, kernel, region), grabcut_init(mask, kernel)[y0:y1, x0:x1])
