@@ -74,7 +74,7 @@ class SegmentConfig:
     niter: int = 300
     nredo: int = 10
     seed: int = 0
-    threads: int = 1  # FAISS OpenMP threads (fixed, so results do not depend on the machine)
+    threads: int = 1  # threads running the k-means restarts, each on one FAISS thread (results do not depend on it)
     saliency_threshold: float = 0.11
     erosion_kernel: int = 7
     grabcut_iterations: int = 5

@@ -17,8 +17,9 @@ from loss_slam_cli.segment.cluster import ELBOW_PICKS
 
 PRESETS: dict[str, dict[str, Any]] = {
     "authors": {},  # exactly the authors' code: one whole-image GrabCut per salient cluster
-    "paper": {"grabcut_roi_margin": 24},
-    "fast": {"grabcut_roi_margin": 24, "nredo": 3},
+    # threads: k-means restarts on 2 threads, the same clusters as on one (segment/cluster.py)
+    "paper": {"grabcut_roi_margin": 24, "threads": 2},
+    "fast": {"grabcut_roi_margin": 24, "nredo": 3, "threads": 2},
 }
 
 
@@ -39,7 +40,7 @@ class RegionRules:
 
 REGION_RULES: dict[str, RegionRules] = {
     "authors": RegionRules(),
-    "paper": RegionRules(grabcut_max_pixels=16384, grow_into_salient=True, duplicate_iou=0.5),
+    "paper": RegionRules(grabcut_max_pixels=6144, grow_into_salient=True, duplicate_iou=0.5),
     "fast": RegionRules(grabcut_max_pixels=4096, grow_into_salient=True, duplicate_iou=0.5),
 }
 

@@ -35,7 +35,7 @@ from loss_slam_cli.input_files import sha256_file
 from loss_slam_cli.progress import StageProgress
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.segment.ground_truth import find_ground_truth, ground_truth_id
-from loss_slam_cli.segment.presets import apply_preset
+from loss_slam_cli.segment.presets import apply_preset, region_rules
 from loss_slam_cli.segment.resample import resize_nearest
 
 if TYPE_CHECKING:
@@ -268,6 +268,7 @@ def _open_set(
         raise InputError(store.root, "the feature store holds no frames")
     params = {k: getattr(cfg, k) for k in _OPEN_SET_KEYS}
     params["preset"] = cfg.preset  # a preset also sets rules that are not options (segment/presets.py)
+    params["region_rules"] = dataclasses.asdict(region_rules(cfg.preset))  # so a change of them recomputes
     truth = find_ground_truth(dataset_id["path"])
     params["ground_truth_masks"] = truth.digest if truth is not None else None
     masks_dir = run_dir / "masks"
