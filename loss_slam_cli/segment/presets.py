@@ -40,7 +40,7 @@ class RegionRules:
 
 REGION_RULES: dict[str, RegionRules] = {
     "authors": RegionRules(),
-    "paper": RegionRules(grabcut_max_pixels=6144, grow_into_salient=True, duplicate_iou=0.5),
+    "paper": RegionRules(grabcut_max_pixels=16384, grow_into_salient=True, duplicate_iou=0.5),
     "fast": RegionRules(grabcut_max_pixels=4096, grow_into_salient=True, duplicate_iou=0.5),
 }
 
