@@ -10,9 +10,11 @@ the paper's geometry holds (smaller side resized to 350 -> 350x467 load size, st
 Gaussian noise, saliency high on objects) at one or more noise levels, or a real encoder.
 
 Speed: wall time of `segment_frame` (k-means + saliency vote + GrabCut + components + lifting) per frame,
-median over all frames, single process, and its CPU time (process_time: what an idle machine's wall time
-would be, as FAISS runs one thread and GrabCut one core); the k-means part alone is timed on the same
-features. The load average is recorded: on a shared machine wall times grow with it, CPU times much less.
+median over all frames, single process, and its CPU time (process_time, all threads: the presets run the
+k-means restarts on 2 threads, so an idle 2-core machine's wall time is below it); the k-means part alone is
+timed (wall and CPU) on the same features. The load average is recorded: on a shared machine wall times grow
+with it, CPU times much less. `against_reference`: per preset, the frames whose elbow chose the reference
+preset's k (`--reference`, default paper), whose clusters (labels) and whose instance masks are the same.
 Quality: a detection is a true positive when its mask (at image resolution) has IoU >= 0.5 with a
 ground-truth object's visible mask (one-to-one, greedy by IoU). Recall counts the ground-truth objects the
 method is meant to find: visible area >= min_area (scaled to the load size, segment/size_rules.py) and not
