@@ -91,8 +91,9 @@ class DeviceKMeans:
         return held[1]
 
     def __call__(self, train: np.ndarray, everything: np.ndarray, k: int, niter: int, nredo: int,
-                 seed: int) -> tuple[np.ndarray, np.ndarray, float]:
-        """(centroids (k, D) float32, labels (N,) int64, SSD of all descriptors) for k clusters of `train`."""
+                 seed: int, pool=None) -> tuple[np.ndarray, np.ndarray, float]:
+        """(centroids (k, D) float32, labels (N,) int64, SSD of all descriptors) for k clusters of `train`;
+        the restarts run one after another on the device (`pool`, the CPU path's threads, is not used)."""
         import torch
 
         x_train, x_all = self._on_device(train), self._on_device(everything)

@@ -17,8 +17,9 @@ from loss_slam_cli.segment.cluster import ELBOW_PICKS
 
 PRESETS: dict[str, dict[str, Any]] = {
     "authors": {},  # exactly the authors' code: one whole-image GrabCut per salient cluster
-    "paper": {"grabcut_roi_margin": 24},
-    "fast": {"grabcut_roi_margin": 24, "nredo": 3},
+    # threads: k-means restarts on 2 threads, the same clusters as on one (segment/cluster.py)
+    "paper": {"grabcut_roi_margin": 24, "threads": 2},
+    "fast": {"grabcut_roi_margin": 24, "nredo": 3, "threads": 2},
 }
 
 

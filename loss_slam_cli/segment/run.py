@@ -36,7 +36,7 @@ from loss_slam_cli.progress import StageProgress
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.segment.ground_truth import find_ground_truth, ground_truth_id
 from loss_slam_cli.segment.object_parts import join_parts, part_rules
-from loss_slam_cli.segment.presets import apply_preset
+from loss_slam_cli.segment.presets import apply_preset, region_rules
 from loss_slam_cli.segment.resample import resize_nearest
 
 if TYPE_CHECKING:
@@ -275,7 +275,8 @@ def _open_set(
         raise InputError(store.root, "the feature store holds no frames")
     params = {k: getattr(cfg, k) for k in _OPEN_SET_KEYS}
     params["preset"] = cfg.preset  # a preset also sets rules that are not options (segment/presets.py)
-    if cfg.device != "cpu":  # a GPU k-means' centroids differ from faiss' in the last digits (CPU keys unchanged)
+    params["region_rules"] = dataclasses.asdict(region_rules(cfg.preset))  # so a change of them recomputes
+    if cfg.device != "cpu":  # a GPU k-means' centroids differ from faiss' in the last digits
         params["device"] = cfg.device
     truth = find_ground_truth(dataset_id["path"])
     params["ground_truth_masks"] = truth.digest if truth is not None else None
