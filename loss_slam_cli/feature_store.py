@@ -10,6 +10,8 @@ Each frame file holds `descriptors` (gh x gw x D, float16), `saliency` (gh x gw,
 `patch_size` and `stride` (pixels at load size). Descriptor (i, j) covers the pixels
 [i*stride, i*stride + patch) x [j*stride, j*stride + patch) of the load-size image.
 Files are written atomically; a file that fails to load is treated as missing (and redone).
+Every frame of a store has the descriptor size its manifest's encoder names (`encoder.descriptor_dim`; in a
+store written by hand without it, the size of the first frame read): `read` refuses a frame of another size.
 """
 
 from __future__ import annotations
@@ -53,6 +55,7 @@ class FeatureStore:
     def __init__(self, run_dir: str | Path):
         self.run_dir = Path(run_dir)
         self.root = self.run_dir / FEATURES_DIR
+        self._descriptor_dim: int | None = None  # the store's descriptor size, once known
 
     def frame_path(self, frame_index: int) -> Path:
         return self.root / f"frame_{frame_index:06d}.npz"
@@ -72,11 +75,13 @@ class FeatureStore:
             raise InputError(path, f"corrupt feature-store manifest ({problem})") from None
         if not isinstance(data, dict):
             raise InputError(path, f"corrupt feature-store manifest (a JSON {type(data).__name__}, not an object)")
-        parse(FeatureManifest, data, path)
+        parsed = parse(FeatureManifest, data, path)
+        self._descriptor_dim = parsed.encoder.descriptor_dim if parsed.encoder is not None else None
         return data
 
     def write_manifest(self, manifest: dict[str, Any]) -> None:
         write_text_atomic(self.root / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+        self._descriptor_dim = (manifest.get("encoder") or {}).get("descriptor_dim")
 
     def indices(self) -> list[int]:
         """Frame indices with a file present (not checked for corruption)."""
@@ -130,4 +135,14 @@ class FeatureStore:
             raise InputError(path, f"corrupt feature file ({type(exc).__name__})") from None
         if desc.ndim != 3 or sal.shape != desc.shape[:2]:
             raise InputError(path, f"corrupt feature file (descriptors {desc.shape}, saliency {sal.shape})")
+        self._check_descriptor_size(path, frame_index, int(desc.shape[-1]))
         return ff
+
+    def _check_descriptor_size(self, path: Path, frame_index: int, size: int) -> None:
+        if self._descriptor_dim is None and self.exists():
+            self.read_manifest()
+        if self._descriptor_dim is None:
+            self._descriptor_dim = size
+        elif size != self._descriptor_dim:
+            raise InputError(path, f"frame {frame_index}: descriptors of size {size}, the store's are of size "
+                                   f"{self._descriptor_dim} (features of another encoder mixed in?)")

@@ -9,7 +9,7 @@ import shutil
 import numpy as np
 import pytest
 import torch
-from bad_input_helpers import PIPELINE, assert_clean_error, jsonl, planted_pickle, run_cli, sim_dataset, write
+from bad_input_helpers import assert_clean_error, jsonl, planted_pickle, run_cli, sim_dataset, write
 
 FAST = '[extract]\nencoder = "classic"\npreset = "fast"\nevery = 3\n[segment]\npreset = "fast"\n'
 
@@ -224,7 +224,6 @@ def test_segment_corrupt_feature_file(data, fast, features, tmp_path, capsys):
     assert_clean_error(run_cli(capsys, "--config", fast, "segment", run, "--no-progress"), "frame_000003.npz")
 
 
-@PIPELINE
 def test_segment_features_of_another_descriptor_size(data, fast, features, tmp_path, capsys):
     from loss_slam_cli.feature_store import FeatureStore
 

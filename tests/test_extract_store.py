@@ -118,3 +118,28 @@ def test_progress_bar_runs(tmp_path, tiny_file, capsys):
     encoder, cfg = make(tiny_file)
     extract_frames(MemorySource(7), tmp_path / "run", encoder, cfg, progress=True)
     assert "frames/s" in capsys.readouterr().err
+
+
+def test_a_frame_of_another_descriptor_size_is_refused_and_redone(tmp_path, tiny_file):
+    encoder, cfg = make(tiny_file, every=2)
+    source = MemorySource(7)
+    extract_frames(source, tmp_path / "run", encoder, cfg, progress=False)
+    before = store_bytes(tmp_path / "run")
+    store = FeatureStore(tmp_path / "run")
+    f = store.read(2)
+    f.descriptors = f.descriptors[..., :20]
+    store.write(f)
+    with pytest.raises(InputError, match=r"frame_000002\.npz: frame 2: descriptors of size 20, the store's are of size 32"):
+        FeatureStore(tmp_path / "run").read(2)
+    redo = extract_frames(source, tmp_path / "run", encoder, cfg, progress=False)
+    assert (redo.computed, redo.reused) == (1, 3) and store_bytes(tmp_path / "run") == before
+
+    manifest = tmp_path / "run" / "features" / "manifest.json"
+    m = json.loads(manifest.read_text())
+    del m["encoder"]["descriptor_dim"]  # a store written by hand: the first frame read sets the size
+    manifest.write_text(json.dumps(m))
+    store.write(f)
+    hand = FeatureStore(tmp_path / "run")
+    assert hand.read(0).descriptors.shape[-1] == 32
+    with pytest.raises(InputError, match="frame 2: descriptors of size 20"):
+        hand.read(2)

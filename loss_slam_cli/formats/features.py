@@ -11,6 +11,7 @@ from loss_slam_cli.formats.validation import Finite, Open
 
 class EncoderDescription(Open):
     name: str
+    descriptor_dim: Annotated[int, Field(ge=1)] | None = None
 
 
 class DatasetIdentity(Open):
