@@ -242,6 +242,17 @@ def test_segment_run_with_another_dataset(data, fast, features, tmp_path, capsys
                        "made from")
 
 
+@pytest.mark.parametrize("case", ["folder", "binary"])
+def test_segment_ground_truth_mask_list_broken(data, fast, features, tmp_path, capsys, case):
+    copy = shutil.copytree(data, tmp_path / "data")
+    masks = copy / "masks.txt"
+    masks.unlink()
+    masks.mkdir() if case == "folder" else masks.write_bytes(b"\x00\xff\xfe garbage")
+    run = copy_run(features, tmp_path)
+    assert_clean_error(run_cli(capsys, "--config", fast, "segment", run, copy, "--no-progress"), "masks.txt")
+    assert not (run / "detections.jsonl").exists()
+
+
 # ---- segment: the closed-set external detections file ------------------------------------------------
 
 HEADER = {"schema": "loss-slam/external-detections", "version": 1, "num_classes": 3}

@@ -111,23 +111,29 @@ def _depth_list_missing(d):
     return d
 
 
-def _groundtruth_is_a_folder(d):
+def _folder_in_place_of(name):
+    def make(d):
+        (d / name).unlink(missing_ok=True)
+        (d / name).mkdir()
+        return d / name
+    make.__name__ = f"_{name.replace('.', '_')}_is_a_folder"
+    return make
+
+
+def _groundtruth_is_a_broken_link(d):
     (d / "groundtruth.txt").unlink()
-    (d / "groundtruth.txt").mkdir()
+    (d / "groundtruth.txt").symlink_to(d / "elsewhere.txt")
     return d / "groundtruth.txt"
 
 
 BROKEN_TUM = {f.__name__.strip("_"): f for f in (
     _break_rgb_list, _rgb_list_not_numbers, _calibration_3_numbers, _calibration_text, _calibration_negative_focal,
-    _groundtruth_7_columns, _groundtruth_nan, _odometry_binary, _depth_list_missing, _groundtruth_is_a_folder)}
+    _groundtruth_7_columns, _groundtruth_nan, _odometry_binary, _depth_list_missing, _groundtruth_is_a_broken_link,
+    *(_folder_in_place_of(name) for name in ("groundtruth.txt", "odometry.txt", "calibration.txt", "depth.txt",
+                                             "rgb.txt")))}
 
 
-DATASETS_FIX = pytest.mark.xfail(reason="datasets/tum.py takes a groundtruth.txt folder for no ground truth "
-                                        "(owned by datasets/)", strict=True)
-
-
-@pytest.mark.parametrize("case", [pytest.param(c, marks=DATASETS_FIX) if c == "groundtruth_is_a_folder" else c
-                                  for c in BROKEN_TUM])
+@pytest.mark.parametrize("case", BROKEN_TUM)
 def test_info_on_a_broken_tum_folder(data, tmp_path, capsys, case):
     named = BROKEN_TUM[case](_copy(data, tmp_path))
     assert_clean_error(run_cli(capsys, "info", tmp_path / "copy"), named.name)

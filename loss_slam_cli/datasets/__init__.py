@@ -15,6 +15,7 @@ from pathlib import Path
 from loss_slam_cli.config import DatasetConfig
 from loss_slam_cli.datasets.sequence import Sequence, Stream
 from loss_slam_cli.errors import InputError, UsageError
+from loss_slam_cli.input_files import is_present
 
 
 def _open_tum(path: Path, cfg: DatasetConfig) -> Sequence:
@@ -55,9 +56,10 @@ def guess_format(path: Path) -> str:
     if not path.exists():
         raise InputError(path, "no such file or folder")
     if path.is_dir():
-        if (path / "metadata.yaml").is_file():
+        # a folder or broken link in the name's place still says what the dataset is: its reader reports it
+        if is_present(path / "metadata.yaml"):
             return "rosbag2"
-        if (path / "rgb.txt").is_file():
+        if is_present(path / "rgb.txt"):
             return "tum"
         inside = sorted(p.name for p in path.iterdir())
         if not inside:

@@ -28,9 +28,9 @@ from loss_slam_cli.datasets.intrinsics import (
 from loss_slam_cli.datasets.sequence import IndexedSequence, Stream
 from loss_slam_cli.datasets.sync import associate_one_to_one, poses_at
 from loss_slam_cli.errors import InputError
-from loss_slam_cli.input_files import read_text
+from loss_slam_cli.input_files import is_present, read_text
 from loss_slam_cli.frame import Frame
-from loss_slam_cli.trajectory import read_tum
+from loss_slam_cli.trajectory import Trajectory, read_tum
 
 RGB_LIST, DEPTH_LIST = "rgb.txt", "depth.txt"
 GROUNDTRUTH_FILE, ODOMETRY_FILE = "groundtruth.txt", "odometry.txt"
@@ -102,7 +102,7 @@ def _intrinsics(folder: Path, cfg: DatasetConfig) -> tuple[np.ndarray, str]:
     if cfg.intrinsics:
         return intrinsics_from_values(cfg.intrinsics), GIVEN_INTRINSICS
     calibration = folder / CALIBRATION_FILE
-    if calibration.is_file():
+    if is_present(calibration):
         return read_calibration_file(calibration), CALIBRATION_FILE
     camera = published_tum_camera(folder.resolve().name)
     if camera is not None:
@@ -112,6 +112,11 @@ def _intrinsics(folder: Path, cfg: DatasetConfig) -> tuple[np.ndarray, str]:
         f"no intrinsics: no {CALIBRATION_FILE} ('fx fy cx cy') and the folder name names no TUM camera "
         "(freiburg1/2/3); pass --intrinsics fx,fy,cx,cy",
     )
+
+
+def _optional_trajectory(path: Path) -> Trajectory | None:
+    """A trajectory file the folder may hold: None when there is none; one there (a folder too) must read."""
+    return read_tum(path) if is_present(path) else None
 
 
 class TumSequence(IndexedSequence):
@@ -139,8 +144,8 @@ class TumSequence(IndexedSequence):
         self._stamps = rgb_stamps[pairs[:, 0]]
         self._rgb = [folder / rgb_names[i] for i in pairs[:, 0]]
         self._depth = [folder / depth_names[j] for j in pairs[:, 1]]
-        self._groundtruth = read_tum(folder / GROUNDTRUTH_FILE) if (folder / GROUNDTRUTH_FILE).is_file() else None
-        self._odometry = read_tum(folder / ODOMETRY_FILE) if (folder / ODOMETRY_FILE).is_file() else None
+        self._groundtruth = _optional_trajectory(folder / GROUNDTRUTH_FILE)
+        self._odometry = _optional_trajectory(folder / ODOMETRY_FILE)
         self._frame_odometry = (
             poses_at(self._odometry, self._stamps, cfg.sync_tolerance) if self._odometry is not None else None
         )

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.input_files import is_present, read_text
 from loss_slam_cli.segment.resample import resize_nearest
 
 MASKS_LIST = "masks.txt"
@@ -28,7 +29,7 @@ class GroundTruthMasks:
     def __init__(self, listing: Path):
         self.listing = listing
         stamps, files = [], []
-        for n, line in enumerate(listing.read_text(encoding="utf-8").splitlines(), start=1):
+        for n, line in enumerate(read_text(listing, "ground-truth mask list").splitlines(), start=1):
             line = line.strip()
             if not line or line.startswith("#"):
                 continue
@@ -62,7 +63,7 @@ def find_ground_truth(dataset_path: str | Path) -> GroundTruthMasks | None:
     path = Path(dataset_path)
     for folder in (path, path.parent) if path.is_dir() else (path.parent,):
         listing = folder / MASKS_LIST
-        if listing.is_file():
+        if is_present(listing):  # a folder or unreadable file there is an error, not "no ground truth"
             return GroundTruthMasks(listing)
     return None
 
