@@ -7,6 +7,9 @@ The lock file holds the holder's pid, command and start time (for that error mes
 lock when the holder exits, however it exits (SIGKILL too), so a stale .lock file never blocks a later run.
 Taking the lock again in the process that holds it (a pipeline running extract, then segment, into one run)
 is allowed and counted; the lock goes when the outermost holder leaves.
+
+An output that is one file, not a folder (train-encoder's OUT and its OUT.ckpt), is locked the same way with
+`RunLock.beside(OUT)`: the lock file is OUT.lock in OUT's folder, and the error names OUT.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from loss_slam_cli.errors import InputError
 
 LOCK_FILE = ".lock"
 
-_held: dict[Path, tuple[int, int]] = {}  # resolved run folder -> (fd, depth) held by this process
+_held: dict[Path, tuple[int, int]] = {}  # resolved lock file -> (fd, depth) held by this process
 
 
 class RunLockedError(InputError):
@@ -39,7 +42,17 @@ class RunLock:
     def __init__(self, run_dir: str | Path, command: str | None = None):
         self.run_dir = Path(run_dir)
         self.command = command or default_command()
+        self.lock_file = LOCK_FILE
+        self.subject = self.run_dir  # what the errors name
         self._key: Path | None = None
+
+    @classmethod
+    def beside(cls, output: str | Path, command: str | None = None) -> "RunLock":
+        """The lock of an output file: OUT.lock in its folder."""
+        output = Path(output)
+        lock = cls(output.parent, command)
+        lock.lock_file, lock.subject = f"{output.name}.lock", output
+        return lock
 
     def __enter__(self) -> "RunLock":
         self.acquire()
@@ -49,23 +62,23 @@ class RunLock:
         self.release()
 
     def acquire(self) -> None:
-        key = _make_folder(self.run_dir).resolve()
+        folder = "run folder" if self.subject == self.run_dir else "folder"
+        key = _make_folder(self.run_dir, folder).resolve() / self.lock_file
         if key in _held:
             fd, depth = _held[key]
             _held[key] = (fd, depth + 1)
             self._key = key
             return
-        path = key / LOCK_FILE
         try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            fd = os.open(key, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as exc:
-            raise InputError(self.run_dir, f"cannot write the run folder's lock file {LOCK_FILE} ({exc.strerror})") from None
+            raise InputError(self.subject, f"cannot write the {folder}'s lock file {self.lock_file} ({exc.strerror})") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = _describe_holder(fd)
             os.close(fd)
-            raise RunLockedError(self.run_dir, f"in use by another loss-slam run ({holder}); wait for it to finish "
+            raise RunLockedError(self.subject, f"in use by another loss-slam run ({holder}); wait for it to finish "
                                                "or give another run folder") from None
         _write_holder(fd, self.command)
         _held[key] = (fd, 1)
@@ -84,15 +97,15 @@ class RunLock:
         os.close(fd)
 
 
-def _make_folder(run_dir: Path) -> Path:
+def _make_folder(run_dir: Path, folder: str) -> Path:
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
-        raise InputError(run_dir, "is a file, expected a run folder") from None
+        raise InputError(run_dir, f"is a file, expected a {folder}") from None
     except OSError as exc:
-        raise InputError(run_dir, f"cannot make the run folder ({exc.strerror})") from None
+        raise InputError(run_dir, f"cannot make the {folder} ({exc.strerror})") from None
     if not run_dir.is_dir():
-        raise InputError(run_dir, "is a file, expected a run folder")
+        raise InputError(run_dir, f"is a file, expected a {folder}")
     return run_dir
 
 

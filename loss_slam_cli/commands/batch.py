@@ -37,16 +37,12 @@ def register(app: typer.Typer) -> None:
         """
         import dataclasses
 
-        from rich.console import Console
-        from rich.table import Table
-
         from loss_slam_cli.config import override
         from loss_slam_cli.errors import UsageError
-        from loss_slam_cli.pipeline.batch import Recording, finished, run_recording
-        from loss_slam_cli.pipeline.distributed.session import cluster_cpus, ray_session, require_ray
-        from loss_slam_cli.pipeline.distributed.units import UnitsFailed, run_on_ray, run_serial
+        from loss_slam_cli.pipeline.batch import Recording
+        from loss_slam_cli.pipeline.distributed.session import require_ray
         from loss_slam_cli.pipeline.layout import default_run
-        from loss_slam_cli.progress import StageProgress
+        from loss_slam_cli.run_lock import RunLock
 
         if ray is not None:
             require_ray()
@@ -59,22 +55,36 @@ def register(app: typer.Typer) -> None:
         for r in recordings:
             if not r.dataset.exists():
                 raise UsageError(f"{r.dataset}: no such dataset")
-        summaries = {r: s for r in recordings if (s := finished(r)) is not None}
-        todo = [r for r in recordings if r not in summaries]
-        name = lambda r: r.name  # noqa: E731
-        with StageProgress("batch", total=len(recordings), unit="recordings", enabled=progress, done=len(summaries)) as bar:
-            if ray is None:
-                failures = run_serial(run_recording, None, todo, name, summaries.__setitem__, bar)
-            else:
-                with ray_session(ray) as session:
-                    typer.echo(f"loss-slam: batch: {len(todo)} of {len(recordings)} recordings to run on Ray ({cluster_cpus(session)} CPUs)", err=True)
-                    failures = run_on_ray(session, run_recording, None, todo, name, summaries.__setitem__, bar)
-        table = Table("recording", "run", "keyframes", "landmarks", "APE (m)", title=f"{len(recordings)} recordings")
-        for r in recordings:
-            s = summaries.get(r)
-            if s is not None:
-                ape = "-" if s["ape_unaligned_m"] is None else f"{s['ape_unaligned_m']:.3f}"
-                table.add_row(str(r.dataset), s["run"], str(s["keyframes"]), str(s["landmarks"]), ape)
-        Console().print(table)
-        if failures:
-            raise UnitsFailed("recordings", failures, len(recordings), runs)
+        with RunLock(runs):  # one batch per RUNS; each recording's run folder is locked too (pipeline/batch.py)
+            _run_all(recordings, ray, progress, runs)
+
+
+def _run_all(recordings: list, ray: str | None, progress: bool, runs: Path) -> None:
+    """The recordings not done yet, serially or on Ray; one table line per recording."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from loss_slam_cli.pipeline.batch import finished, run_recording
+    from loss_slam_cli.pipeline.distributed.session import cluster_cpus, ray_session
+    from loss_slam_cli.pipeline.distributed.units import UnitsFailed, run_on_ray, run_serial
+    from loss_slam_cli.progress import StageProgress
+
+    summaries = {r: s for r in recordings if (s := finished(r)) is not None}
+    todo = [r for r in recordings if r not in summaries]
+    name = lambda r: r.name  # noqa: E731
+    with StageProgress("batch", total=len(recordings), unit="recordings", enabled=progress, done=len(summaries)) as bar:
+        if ray is None:
+            failures = run_serial(run_recording, None, todo, name, summaries.__setitem__, bar)
+        else:
+            with ray_session(ray) as session:
+                typer.echo(f"loss-slam: batch: {len(todo)} of {len(recordings)} recordings to run on Ray ({cluster_cpus(session)} CPUs)", err=True)
+                failures = run_on_ray(session, run_recording, None, todo, name, summaries.__setitem__, bar)
+    table = Table("recording", "run", "keyframes", "landmarks", "APE (m)", title=f"{len(recordings)} recordings")
+    for r in recordings:
+        s = summaries.get(r)
+        if s is not None:
+            ape = "-" if s["ape_unaligned_m"] is None else f"{s['ape_unaligned_m']:.3f}"
+            table.add_row(str(r.dataset), s["run"], str(s["keyframes"]), str(s["landmarks"]), ape)
+    Console().print(table)
+    if failures:
+        raise UnitsFailed("recordings", failures, len(recordings), runs)

@@ -50,14 +50,22 @@ def register(app: typer.Typer) -> None:
 
           loss-slam extract sample_data/sim_room --encoder vit --weights my_vit.pth --out runs/x
         """
+        from contextlib import ExitStack
+
         from loss_slam_cli.config import override
-        from loss_slam_cli.encoder.train.run import train_and_save
+        from loss_slam_cli.encoder.train.run import default_checkpoint, train_and_save
         from loss_slam_cli.pipeline.training_images import collect
+        from loss_slam_cli.run_lock import RunLock
 
         cfg = override(
             ctx.obj.train, steps=steps, batch_size=batch_size, lr=lr, seed=seed, out_dim=out_dim,
             teacher_temp=teacher_temp, n_local=n_local, global_size=global_size, local_size=local_size,
             embed_dim=embed_dim, depth=depth, num_heads=num_heads, patch_size=patch_size,
         )
-        train_and_save(cfg, collect(list(data), cfg.image_side, cfg.max_frames_per_source), out, init=init, checkpoint=checkpoint, restart=restart,
-                       threads=threads, progress=not quiet)
+        with ExitStack() as held:  # one writer of OUT and of its checkpoint (OUT.lock covers OUT.ckpt)
+            held.enter_context(RunLock.beside(out))
+            if checkpoint is not None and checkpoint.resolve() != default_checkpoint(out).resolve():
+                held.enter_context(RunLock.beside(checkpoint))
+            images = collect(list(data), cfg.image_side, cfg.max_frames_per_source)
+            train_and_save(cfg, images, out, init=init, checkpoint=checkpoint, restart=restart, threads=threads,
+                           progress=not quiet)

@@ -50,20 +50,22 @@ def run_recording(_: None, recording: Recording) -> dict[str, Any]:
     """One recording through `loss-slam slam`'s pipeline; returns its summary (also kept in RUN/BATCH_DONE)."""
     from loss_slam_cli.pipeline.run_inputs import record_inputs
     from loss_slam_cli.pipeline.slam_run import run_slam
+    from loss_slam_cli.run_lock import RunLock
 
     layout = RunLayout(recording.run)
     stages = ["slam"] if recording.cfg.slam.detections else ["extract", "segment", "slam"]
-    outcome = run_slam(
-        recording.dataset, layout.root, recording.cfg, progress=False,
-        on_ready=lambda fmt: record_inputs(layout, recording.dataset, fmt, recording.cfg, stages),
-    )
-    report = outcome.report
-    ape = report.get("ape_vs_groundtruth", {}).get("estimate", {})
-    summary = {
-        "keyframes": report["keyframes"]["used"],
-        "landmarks": report["landmarks"],
-        "ape_unaligned_m": ape.get("unaligned_rmse_m"),
-        "run": str(layout.root),
-    }
-    write_text_atomic(layout.root / BATCH_DONE, json.dumps({"key": recording.key, "summary": summary}, indent=1) + "\n")
+    with RunLock(layout.root):  # a `loss-slam slam` into the same run folder meanwhile is refused, and vice versa
+        outcome = run_slam(
+            recording.dataset, layout.root, recording.cfg, progress=False,
+            on_ready=lambda fmt: record_inputs(layout, recording.dataset, fmt, recording.cfg, stages),
+        )
+        report = outcome.report
+        ape = report.get("ape_vs_groundtruth", {}).get("estimate", {})
+        summary = {
+            "keyframes": report["keyframes"]["used"],
+            "landmarks": report["landmarks"],
+            "ape_unaligned_m": ape.get("unaligned_rmse_m"),
+            "run": str(layout.root),
+        }
+        write_text_atomic(layout.root / BATCH_DONE, json.dumps({"key": recording.key, "summary": summary}, indent=1) + "\n")
     return summary
