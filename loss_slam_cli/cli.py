@@ -149,8 +149,9 @@ def _os_error(exc: OSError) -> str:
     if exc.errno == errno.EEXIST and exc.filename is not None and not Path(exc.filename).is_dir():
         reason = "is a file, expected a folder"
     reason = reason or exc.strerror or type(exc).__name__
-    paths = [p for p in (exc.filename, exc.filename2) if p is not None]
-    return f"{' -> '.join(map(str, paths))}: {reason}" if paths else f"{reason} ({' '.join(str(exc).split())[:120]})"
+    # a rename (an atomic write's temp file -> the output) is named by its destination: the temp name means nothing
+    path = exc.filename2 if exc.filename2 is not None else exc.filename
+    return f"{path}: {reason}" if path is not None else f"{reason} ({' '.join(str(exc).split())[:120]})"
 
 
 def _where(exc: Exception) -> str:

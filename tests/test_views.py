@@ -217,4 +217,7 @@ def test_a_report_older_than_the_trajectory_is_not_this_runs(run, tmp_path):
     stamp = (copy / "trajectory.tum").stat().st_mtime
     os.utime(copy / "report.json", (stamp - 60, stamp - 60))  # slam is rewriting the run: the report is stale
     stale = RunFolder(copy)
+    assert stale.report is None and stale.dataset == RunFolder(run).dataset  # the dataset: run.json, this run's record
+    (copy / "run.json").unlink()
+    stale = RunFolder(copy)
     assert stale.report is None and stale.dataset is None and stale.objects is None

@@ -36,11 +36,17 @@ class KeyframeCounts(Open):
     skipped_no_odometry: Count = 0
 
 
+class DetectionsSource(Open):
+    path: str | None = None
+
+
 class SlamReport(Open):
     schema_: Literal["loss-slam/slam-report"] = Field(alias="schema")
     version: Literal[1]
+    dataset: str | None = None  # as given to slam (run.json records it resolved)
     backend: str
     odometry: str
+    detections: DetectionsSource | None = None
     keyframes: KeyframeCounts
     landmarks: Count
     complete: bool | None = None

@@ -58,6 +58,8 @@ def parse_odometry_spec(spec: str, default_seed: int = 0) -> OdometrySpec:
         if not m:
             raise UsageError(f"--odometry {spec!r}: expected noisy-gt:M or noisy-gt:M:SEED (e.g. noisy-gt:3:0)")
         seed = int(m.group("seed")) if m.group("seed") is not None else default_seed
+        if seed < 0:
+            raise UsageError(f"--odometry {spec!r}: the seed must be >= 0, got {seed}")
         return OdometrySpec("noisy-gt", multiplier=float(m.group("m")), seed=seed)
     path = Path(spec)
     if not path.is_file():

@@ -15,6 +15,9 @@ from typing import Any
 
 from loss_slam_cli.atomic import write_text_atomic
 from loss_slam_cli.config import Config
+from loss_slam_cli.errors import InputError
+from loss_slam_cli.formats.batch_done import BatchDone
+from loss_slam_cli.formats.validation import parse
 from loss_slam_cli.pipeline.layout import RunLayout
 
 BATCH_DONE = "batch_done.json"
@@ -37,13 +40,15 @@ class Recording:
 
 
 def finished(recording: Recording) -> dict[str, Any] | None:
-    """The stored summary of a recording done with the same inputs, else None."""
+    """The stored summary of a recording done with the same inputs, else None (a marker that does not read
+    as formats.BatchDone, e.g. damaged, means not done: the recording runs again)."""
+    path = recording.run / BATCH_DONE
     try:
-        doc = json.loads((recording.run / BATCH_DONE).read_text())
-    except (OSError, ValueError):
+        doc = parse(BatchDone, json.loads(path.read_text()), path)
+    except (OSError, ValueError, InputError):
         return None
-    ok = isinstance(doc, dict) and doc.get("key") == recording.key and RunLayout(recording.run).report.is_file()
-    return doc.get("summary") if ok else None
+    ok = doc.key == recording.key and RunLayout(recording.run).report.is_file()
+    return doc.summary.model_dump() if ok else None
 
 
 def run_recording(_: None, recording: Recording) -> dict[str, Any]:

@@ -71,6 +71,9 @@ def read_run_inputs(layout: RunLayout) -> RunInputs | None:
         return None
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(doc, dict):
+            raise InputError(path, f"not a loss-slam run record (a JSON {type(doc).__name__}, not an object); pass "
+                                   "--overwrite for a fresh run")
         if doc.get("schema") != SCHEMA:
             raise InputError(path, f"not a loss-slam run record (schema {doc.get('schema')!r}, expected {SCHEMA!r})")
         cfg = Config()

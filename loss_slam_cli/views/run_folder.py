@@ -8,6 +8,7 @@ objects.json) come back as None; a missing trajectory or a malformed file is an 
 from __future__ import annotations
 
 import json
+import logging
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -18,11 +19,15 @@ import numpy as np
 
 from loss_slam_cli.detections import DetectionsFile, read_detections
 from loss_slam_cli.errors import InputError
+from loss_slam_cli.formats.landmarks import LandmarksDocument
+from loss_slam_cli.formats.report import SlamReport
+from loss_slam_cli.formats.validation import parse
 from loss_slam_cli.input_files import read_text
 from loss_slam_cli.pipeline.layout import RunLayout
 from loss_slam_cli.trajectory import Trajectory, read_tum
 
 OBJECTS = "objects.json"  # the sim's ground-truth objects, in the dataset folder
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -55,24 +60,15 @@ class GroundTruthObject:
         return np.array([0.0, 0.0, np.sin(self.yaw / 2), np.cos(self.yaw / 2)])
 
 
-def _json(path: Path) -> Any:
+def _json(path: Path) -> dict[str, Any]:
+    """A JSON object (every file the views read is one)."""
     try:
-        return json.loads(read_text(path))
+        data = json.loads(read_text(path))
     except json.JSONDecodeError as exc:
         raise InputError(path, f"not valid JSON (line {exc.lineno}: {exc.msg})") from None
-
-
-def _landmark(item: dict[str, Any], path: Path) -> Landmark:
-    try:
-        return Landmark(
-            int(item["id"]),
-            np.asarray(item["position"], dtype=np.float64).reshape(3),
-            np.asarray(item["covariance"], dtype=np.float64).reshape(3, 3),
-            tuple(int(f) for f in item.get("frames", [])),
-            None if item.get("gt_object_id") is None else int(item["gt_object_id"]),
-        )
-    except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(path, f"landmark {item.get('id', '?')}: missing or malformed {exc}") from None
+    if not isinstance(data, dict):
+        raise InputError(path, f"expected a JSON object, not a JSON {type(data).__name__}")
+    return data
 
 
 def read_objects(path: Path) -> list[GroundTruthObject]:
@@ -119,8 +115,9 @@ class RunFolder:
         path = self.layout.landmarks
         if not path.is_file():
             return []
-        document = _json(path)
-        return [_landmark(item, path) for item in document.get("landmarks", [])]
+        document = parse(LandmarksDocument, _json(path), path)  # the schema slam writes
+        return [Landmark(lm.id, np.asarray(lm.position, dtype=np.float64), np.asarray(lm.covariance, dtype=np.float64),
+                         tuple(lm.frames), lm.gt_object_id) for lm in document.landmarks]
 
     @cached_property
     def report(self) -> dict[str, Any] | None:
@@ -129,12 +126,25 @@ class RunFolder:
         path = self.layout.report
         if not path.is_file() or path.stat().st_mtime < self.layout.trajectory.stat().st_mtime:
             return None
-        return _json(path)
+        report = _json(path)
+        parse(SlamReport, report, path)
+        return report
 
     @cached_property
     def dataset(self) -> Path | None:
-        name = (self.report or {}).get("dataset")
-        return Path(name) if name and Path(name).exists() else None
+        """run.json's record of the dataset (an absolute path), else report.json's (as given to slam, maybe
+        relative to where it ran); a dataset named but not there is said, not silently left out of the view."""
+        from loss_slam_cli.pipeline.run_inputs import read_run_inputs
+
+        recorded = read_run_inputs(self.layout)
+        named = [str(p) for p in (recorded and recorded.dataset_path, (self.report or {}).get("dataset")) if p]
+        for name in named:
+            if Path(name).exists():
+                return Path(name)
+        if named:
+            _log.warning(f"{self.path}: its dataset {named[0]} is not there: the view has no keyframe images and "
+                         "no ground truth")
+        return None
 
     @cached_property
     def detections_path(self) -> Path | None:
