@@ -124,3 +124,18 @@ def test_run_record_that_is_a_list(world, tmp_path, capsys):
     write(tmp_path / "run" / "run.json", "[]")
     assert_clean_error(run_cli(capsys, "slam", "--run", tmp_path / "run", "--detections", "oracle", "--no-progress"),
                        "run.json", "not a loss-slam run record")
+
+
+def test_slam_odom_frame_not_in_the_tf_tree_is_an_error_not_a_fallback(tmp_path, capsys):
+    """--odom-frame named by the user and missing from the recording's TF tree: the run used to fall back to
+    RGB-D odometry without a word."""
+    from loss_slam_cli.config import SimConfig
+    from loss_slam_cli.sim.generate import generate
+
+    bag = tmp_path / "robot"
+    generate(bag, SimConfig(seed=3, frames=6, width=64, height=48, objects=6, format="mcap", robot="tf"))
+    recording = next(bag.glob("*.mcap"))
+    r = run_cli(capsys, "slam", recording, "--run", tmp_path / "run", "--detections", "oracle", "--odom-frame",
+                "odm", "--no-progress")
+    assert_clean_error(r, "--odom-frame odm", "no frame 'odm' in the TF tree")
+    assert not (tmp_path / "run" / "trajectory.tum").exists()

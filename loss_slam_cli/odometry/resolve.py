@@ -66,6 +66,8 @@ def choose_odometry(sequence: Sequence, dataset: DatasetConfig, slam: SlamConfig
         problem = tf_chain_available(sequence.tf, dataset.odom_frame, sequence.camera_frame)
         if problem is None:
             return _tf_choice(sequence, dataset)
+        if sequence.tf and dataset.odom_frame != DatasetConfig().odom_frame:  # named: not in the tree is an error
+            raise InputError(sequence.path, f"--odom-frame {dataset.odom_frame}: {problem}")
         if sequence.tf and sequence.tf.has_frame(dataset.odom_frame) and stream is None:
             raise InputError(sequence.path, f"topic /tf: odometry frame {dataset.odom_frame} is there but {problem}")
         if stream is not None:
