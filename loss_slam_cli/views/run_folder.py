@@ -1,5 +1,5 @@
 """A finished `slam` run folder, read for the views: trajectories, landmarks, detections, and what the
-dataset (named in report.json) adds: ground truth, the sim's objects, keyframe images.
+dataset (recorded in run.json, else named in report.json) adds: ground truth, the sim's objects, keyframe images.
 
 Only files are read; no stage is imported. Missing optional parts (no report yet, no dataset, no
 objects.json) come back as None; a missing trajectory or a malformed file is an InputError.
