@@ -9,7 +9,7 @@ import shutil
 import numpy as np
 import pytest
 import torch
-from bad_input_helpers import PIPELINE, assert_clean_error, jsonl, planted_pickle, run_cli, sim_dataset, write
+from bad_input_helpers import assert_clean_error, jsonl, planted_pickle, run_cli, sim_dataset, write
 
 FAST = '[extract]\nencoder = "classic"\npreset = "fast"\nevery = 3\n[segment]\npreset = "fast"\n'
 
@@ -224,7 +224,6 @@ def test_segment_corrupt_feature_file(data, fast, features, tmp_path, capsys):
     assert_clean_error(run_cli(capsys, "--config", fast, "segment", run, "--no-progress"), "frame_000003.npz")
 
 
-@PIPELINE
 def test_segment_features_of_another_descriptor_size(data, fast, features, tmp_path, capsys):
     from loss_slam_cli.feature_store import FeatureStore
 
@@ -241,6 +240,17 @@ def test_segment_run_with_another_dataset(data, fast, features, tmp_path, capsys
     run = copy_run(features, tmp_path)
     assert_clean_error(run_cli(capsys, "--config", fast, "segment", run, other, "--no-progress"), str(data.name),
                        "made from")
+
+
+@pytest.mark.parametrize("case", ["folder", "binary"])
+def test_segment_ground_truth_mask_list_broken(data, fast, features, tmp_path, capsys, case):
+    copy = shutil.copytree(data, tmp_path / "data")
+    masks = copy / "masks.txt"
+    masks.unlink()
+    masks.mkdir() if case == "folder" else masks.write_bytes(b"\x00\xff\xfe garbage")
+    run = copy_run(features, tmp_path)
+    assert_clean_error(run_cli(capsys, "--config", fast, "segment", run, copy, "--no-progress"), "masks.txt")
+    assert not (run / "detections.jsonl").exists()
 
 
 # ---- segment: the closed-set external detections file ------------------------------------------------

@@ -15,6 +15,9 @@ from typing import Any
 
 from loss_slam_cli.atomic import write_text_atomic
 from loss_slam_cli.config import Config
+from loss_slam_cli.errors import InputError
+from loss_slam_cli.formats.batch_done import BatchDone
+from loss_slam_cli.formats.validation import parse
 from loss_slam_cli.pipeline.layout import RunLayout
 
 BATCH_DONE = "batch_done.json"
@@ -37,33 +40,37 @@ class Recording:
 
 
 def finished(recording: Recording) -> dict[str, Any] | None:
-    """The stored summary of a recording done with the same inputs, else None."""
+    """The stored summary of a recording done with the same inputs, else None (a marker that does not read
+    as formats.BatchDone, e.g. damaged, means not done: the recording runs again)."""
+    path = recording.run / BATCH_DONE
     try:
-        doc = json.loads((recording.run / BATCH_DONE).read_text())
-    except (OSError, ValueError):
+        doc = parse(BatchDone, json.loads(path.read_text()), path)
+    except (OSError, ValueError, InputError):
         return None
-    ok = isinstance(doc, dict) and doc.get("key") == recording.key and RunLayout(recording.run).report.is_file()
-    return doc.get("summary") if ok else None
+    ok = doc.key == recording.key and RunLayout(recording.run).report.is_file()
+    return doc.summary.model_dump() if ok else None
 
 
 def run_recording(_: None, recording: Recording) -> dict[str, Any]:
     """One recording through `loss-slam slam`'s pipeline; returns its summary (also kept in RUN/BATCH_DONE)."""
     from loss_slam_cli.pipeline.run_inputs import record_inputs
     from loss_slam_cli.pipeline.slam_run import run_slam
+    from loss_slam_cli.run_lock import RunLock
 
     layout = RunLayout(recording.run)
     stages = ["slam"] if recording.cfg.slam.detections else ["extract", "segment", "slam"]
-    outcome = run_slam(
-        recording.dataset, layout.root, recording.cfg, progress=False,
-        on_ready=lambda fmt: record_inputs(layout, recording.dataset, fmt, recording.cfg, stages),
-    )
-    report = outcome.report
-    ape = report.get("ape_vs_groundtruth", {}).get("estimate", {})
-    summary = {
-        "keyframes": report["keyframes"]["used"],
-        "landmarks": report["landmarks"],
-        "ape_unaligned_m": ape.get("unaligned_rmse_m"),
-        "run": str(layout.root),
-    }
-    write_text_atomic(layout.root / BATCH_DONE, json.dumps({"key": recording.key, "summary": summary}, indent=1) + "\n")
+    with RunLock(layout.root):  # a `loss-slam slam` into the same run folder meanwhile is refused, and vice versa
+        outcome = run_slam(
+            recording.dataset, layout.root, recording.cfg, progress=False,
+            on_ready=lambda fmt: record_inputs(layout, recording.dataset, fmt, recording.cfg, stages),
+        )
+        report = outcome.report
+        ape = report.get("ape_vs_groundtruth", {}).get("estimate", {})
+        summary = {
+            "keyframes": report["keyframes"]["used"],
+            "landmarks": report["landmarks"],
+            "ape_unaligned_m": ape.get("unaligned_rmse_m"),
+            "run": str(layout.root),
+        }
+        write_text_atomic(layout.root / BATCH_DONE, json.dumps({"key": recording.key, "summary": summary}, indent=1) + "\n")
     return summary
