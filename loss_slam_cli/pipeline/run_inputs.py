@@ -82,7 +82,10 @@ def read_run_inputs(layout: RunLayout) -> RunInputs | None:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(path, f"cannot read the run record ({exc}); pass --overwrite with the DATASET for a fresh run") from None
-    if isinstance(doc, dict) and doc.get("schema") != SCHEMA:
+    if not isinstance(doc, dict):
+        raise InputError(path, f"not a loss-slam run record (a JSON {type(doc).__name__}, not an object); "
+                               "pass --overwrite with the DATASET for a fresh run")
+    if doc.get("schema") != SCHEMA:
         raise InputError(path, f"not a loss-slam run record (schema {doc.get('schema')!r}, expected {SCHEMA!r})")
     try:
         record = parse(RunRecord, doc, path)
