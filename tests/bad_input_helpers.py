@@ -25,6 +25,9 @@ class Outcome:
     stdout: str
     stderr: str
 
+    def __iter__(self):  # `code, out, err = run_cli(...)`
+        return iter((self.code, self.stdout, self.stderr))
+
 
 def run_cli(capsys, *args) -> Outcome:
     from loss_slam_cli import cli

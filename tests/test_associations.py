@@ -17,22 +17,11 @@ from loss_slam_cli.config import SimConfig
 from loss_slam_cli.sim.generate import generate
 from loss_slam_cli.slam.da_quality import association_quality
 from loss_slam_cli.slam.factors import bearing_range_factor
+from bad_input_helpers import run_cli
 from slam_helpers import corridor, noisy_odometry, obj, params, restyle, run, view_latents
 
 SCHEMA = Path(__file__).resolve().parents[1] / "docs" / "schemas" / "associations.schema.json"
 MAX_DEPTH = 4.0  # m: the sim sees to 6 m, so some oracle detections are beyond it
-
-
-def run_cli(capsys, *args):
-    from loss_slam_cli.cli import main
-
-    try:
-        main([str(a) for a in args])
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 @pytest.fixture(scope="module")

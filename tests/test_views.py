@@ -15,6 +15,7 @@ from loss_slam_cli.sim.generate import generate
 from loss_slam_cli.trajectory import Trajectory, read_tum
 from loss_slam_cli.views.frames import map_plane
 from loss_slam_cli.views.scene import CHI2_3D_95
+from bad_input_helpers import run_cli
 
 FOXGLOVE_SCHEMAS = {
     "foxglove.FrameTransforms",
@@ -24,18 +25,6 @@ FOXGLOVE_SCHEMAS = {
     "foxglove.CameraCalibration",
     "foxglove.ImageAnnotations",
 }
-
-
-def run_cli(capsys, *args):
-    from loss_slam_cli.cli import main
-
-    try:
-        main([str(a) for a in args])
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 @pytest.fixture(scope="module")
