@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from loss_slam_cli.config import SimConfig
-from loss_slam_cli.odometry.rgbd import RgbdOdometry, VoParams
+from loss_slam_cli.odometry.rgbd import RgbdOdometry, VoParams, decimate_depth, scaled_intrinsics
 from loss_slam_cli.sim.generate import generate
 from loss_slam_cli.sim.render import default_intrinsics
 from loss_slam_cli.trajectory import read_tum
@@ -41,15 +41,15 @@ def test_a_tum_folder_without_odometry_runs_rgbd_vo_with_no_flag(rgbd_run):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet on this 1.9 m partial drive (no revisit): "
-                   "EM 0.0138 m vs VO 0.0135 m SE3-aligned APE (docs/odometry.md)")
+                   "EM 0.0155 m vs VO 0.0122 m SE3-aligned APE (docs/odometry.md)")
 def test_em_on_top_of_the_vo_is_more_accurate_than_it(rgbd_run):
     _, report = rgbd_run
     ape = report["ape_vs_groundtruth"]
     assert ape["estimate"]["se3_rmse_m"] < ape["odometry"]["se3_rmse_m"]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet on this seed: 3.6 % end-point drift (2.6-2.7 % on "
-                   "bench seeds 502, 503; docs/odometry.md)")
+@pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet on this seed: 3.4 % end-point drift (2.7 % and "
+                   "3.0 % on bench seeds 5104, 5106, 5.5 % on 5105; docs/odometry.md)")
 def test_vo_drift_is_at_most_3_percent_of_the_path(tum30, rgbd_run):
     run, _ = rgbd_run
     gt = read_tum(tum30 / "groundtruth.txt")
@@ -74,3 +74,22 @@ def test_a_failed_registration_falls_back_to_constant_velocity():
     result = RgbdOdometry(K, VoParams()).run(iter(frames))
     assert result.frames == 4 and 2 in result.fallback_frames
     assert np.all(np.isfinite(result.trajectory.poses()))
+
+
+def test_the_per_level_settings_reach_opencv():
+    """OpenCV 5 reads per-level settings as a vector of Mats; a plain 1-D array would set one level only."""
+    vo = RgbdOdometry(default_intrinsics(64, 48), VoParams(iterations=(3, 5, 7), min_gradient=2.0))
+    settings = vo._settings_for(64)
+    assert settings.getIterCounts().ravel().tolist() == [3, 5, 7]
+    assert settings.getMinGradientMagnitudes().ravel().tolist() == [2.0, 2.0, 2.0]
+
+
+def test_a_wide_frame_is_registered_decimated_without_blending_depth_edges():
+    depth = np.full((4, 8), 2.0, dtype=np.float32)
+    depth[:, 5:] = 3.0  # an edge inside the block of columns 4-5
+    depth[0, 0] = np.nan
+    half = decimate_depth(depth, 2)
+    assert half.shape == (2, 4)
+    assert half[0, 0] == 0 and half[1, 0] == 2.0 and np.all(half[:, 2] == 0) and np.all(half[:, 3] == 3.0)
+    K2 = scaled_intrinsics(default_intrinsics(640, 480), 2)
+    assert np.allclose(K2, default_intrinsics(320, 240))

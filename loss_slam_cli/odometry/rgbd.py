@@ -7,9 +7,15 @@ moves on once the camera is `ref_translation` m or `ref_rotation` rad away from 
 `max_speed` m/s or `max_turn` rad/s) is replaced by a constant-velocity step (the last accepted
 velocity times the frame interval) and the current frame becomes the reference; such frames are counted.
 
+OpenCV's settings that matter (measured, docs/odometry.md): the photometric term takes every pixel with an
+intensity gradient of at least `min_gradient` (OpenCV's 10 leaves a flat-coloured wall with almost none, and
+a view of one then slides sideways), and the finest pyramid level runs 3 iterations instead of 7 (as accurate,
+half the time). Frames wider than `register_width` are registered decimated, with K scaled.
+
 Noise model (docs/odometry.md): per frame, translation `frame_sigma_translation` m and rotation
 `frame_sigma_rotation` rad per axis, independent from frame to frame, so a keyframe step over n frames
-has sqrt(n) times that; a fallback frame counts `fallback_inflation` times (its variance).
+has sqrt(n) times that; a fallback frame counts `fallback_inflation` times (its variance). The two values
+are the measured RMS error of 6-frame steps on sim seeds 5101-5103, divided by sqrt(6).
 """
 
 from __future__ import annotations
@@ -29,11 +35,14 @@ class VoParams:
     ref_translation: float = 0.05  # m from the reference frame before a new one is taken
     ref_rotation: float = 0.05  # rad
     ref_frames: int = 3
-    depth_smoothing: float = 6.0  # px, Gaussian over the valid depth before registration; 0 = none
+    depth_smoothing: float = 6.0  # px at 320 px wide, Gaussian over the valid depth before registration; 0 = none
+    min_gradient: float = 1.0  # intensity gradient (OpenCV's scale) a pixel needs to enter the photometric term
+    iterations: tuple[int, ...] = (3, 7, 7, 10)  # per pyramid level, finest first (OpenCV's default 7, 7, 7, 10)
+    register_width: int = 640  # px; wider frames are registered at 1/2, 1/4... of their size (K scaled)
     max_speed: float = 3.0  # m/s; faster is a failed registration
     max_turn: float = 3.0  # rad/s
-    frame_sigma_translation: float = 0.0015  # m per frame and axis
-    frame_sigma_rotation: float = 0.001  # rad per frame and axis
+    frame_sigma_translation: float = 0.0012  # m per frame and axis (measured, docs/odometry.md)
+    frame_sigma_rotation: float = 0.00013  # rad per frame and axis (measured)
     fallback_inflation: float = 25.0  # variance factor of a constant-velocity frame
 
 
@@ -70,19 +79,45 @@ class RgbdOdometry:
     """Chains cv2.Odometry registrations over a stream of (stamp, rgb, depth) frames."""
 
     def __init__(self, K: np.ndarray, params: VoParams | None = None):
+        self.params = params or VoParams()
+        self._K = np.asarray(K, dtype=float).reshape(3, 3)
+        self._odometry = None
+        self._factor = 0
+
+    def _setup(self, width: int) -> None:
         import cv2
 
-        self.params = params or VoParams()
+        self._odometry = cv2.Odometry(cv2.OdometryType_RGB_DEPTH, self._settings_for(width), cv2.OdometryAlgoType_COMMON)
+
+    def _settings_for(self, width: int):
+        """OpenCV's settings for frames `width` px wide; sets the decimation factor."""
+        import cv2
+
+        self._factor = 1
+        while width // (2 * self._factor) >= self.params.register_width:
+            self._factor *= 2
         settings = cv2.OdometrySettings()
-        settings.setCameraMatrix(np.asarray(K, dtype=np.float32).reshape(3, 3))
+        settings.setCameraMatrix(scaled_intrinsics(self._K, self._factor).astype(np.float32))
         settings.setMaxDepth(float(self.params.max_depth))
-        self._odometry = cv2.Odometry(cv2.OdometryType_RGB_DEPTH, settings, cv2.OdometryAlgoType_COMMON)
+        levels = len(self.params.iterations)
+        settings.setIterCounts(_per_level(np.asarray(self.params.iterations, dtype=np.int32)))
+        settings.setMinGradientMagnitudes(_per_level(np.full(levels, self.params.min_gradient, dtype=np.float32)))
+        return settings
 
     def prepare(self, rgb: np.ndarray, depth: np.ndarray):
         import cv2
 
+        if self._odometry is None:
+            self._setup(depth.shape[1])
+        f = self._factor
+        depth = np.asarray(depth)
+        if f > 1:
+            h, w = depth.shape[0] // f, depth.shape[1] // f
+            rgb = cv2.resize(np.ascontiguousarray(rgb[: h * f, : w * f]), (w, h), interpolation=cv2.INTER_AREA)
+            depth = decimate_depth(depth, f)
         gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
-        frame = cv2.OdometryFrame(smooth_depth(depth, self.params.depth_smoothing), gray)
+        sigma = self.params.depth_smoothing * depth.shape[1] / 320.0
+        frame = cv2.OdometryFrame(smooth_depth(np.ascontiguousarray(depth), sigma), gray)
         self._odometry.prepareFrame(frame)
         return frame
 
@@ -134,6 +169,30 @@ class RgbdOdometry:
             poses.append(pose)
         trajectory = Trajectory.from_poses(np.array(stamps), np.array(poses))
         return VoResult(trajectory, len(stamps), len(fallback_frames), fallback_frames, time.perf_counter() - t0)
+
+
+def decimate_depth(depth: np.ndarray, factor: int) -> np.ndarray:
+    """float32 depth (0 = none) of `factor` x `factor` blocks: the mean of a block whose readings are all valid
+    and agree within 5 %, else a hole, so that no depth edge is blended into a surface that is not there."""
+    d = np.nan_to_num(np.asarray(depth, dtype=np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    h, w = d.shape[0] // factor, d.shape[1] // factor
+    blocks = d[: h * factor, : w * factor].reshape(h, factor, w, factor)
+    lo, hi = blocks.min(axis=(1, 3)), blocks.max(axis=(1, 3))
+    return np.where((lo > 0) & (hi - lo <= 0.05 * lo), blocks.mean(axis=(1, 3)), 0.0).astype(np.float32)
+
+
+def scaled_intrinsics(K: np.ndarray, factor: int) -> np.ndarray:
+    """K of the image decimated by `factor` (pixel centres: u' = (u + 0.5) / factor - 0.5)."""
+    out = np.array(K, dtype=float)
+    out[:2, :2] /= factor
+    out[:2, 2] = (out[:2, 2] + 0.5) / factor - 0.5
+    return out
+
+
+def _per_level(values: np.ndarray) -> np.ndarray:
+    """OpenCV 5's per-pyramid-level setters read a vector of Mats: n levels are a square n x n array whose
+    row i starts with level i's value (a 1-D array would set one level and leave the rest unset)."""
+    return np.ascontiguousarray(np.tile(values[:, None], (1, len(values))))
 
 
 def _scaled_step(step: np.ndarray, factor: float) -> np.ndarray:
