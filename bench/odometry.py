@@ -1,15 +1,19 @@
 """Odometry benchmarks: RGB-D VO frames/s (320x240, 640x480), VO drift per metre on 30 Hz sim drives,
-TF lookup cost per keyframe. Seeds 501-504 (used by no test or default). Writes bench/results/odometry.json.
+TF lookup cost per keyframe. Speed seed 501, drift seeds 5104-5106, TF 504 (used by no test or default; the VO's
+settings were chosen on 5101-5103). Frames/s are wall-clock medians of repeats and, load-robust, 1 / the CPU time
+(time.process_time, all threads) per frame. Writes bench/results/odometry.json.
 
-    python bench/odometry.py [--drift-seeds 502,503] [--frames 240]
+    python bench/odometry.py [--drift-seeds 5104,5105,5106] [--frames 240]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +27,7 @@ from loss_slam_cli.sim.keyframes import render_keyframe
 from loss_slam_cli.sim.render import default_intrinsics
 from loss_slam_cli.sim.world import make_world
 from loss_slam_cli.transforms import invert
+from scipy.spatial.transform import Rotation
 
 RESULTS = Path(__file__).parent / "results" / "odometry.json"
 
@@ -37,26 +42,54 @@ def _drive(seed: int, frames: int, width: int, height: int, drive: float):
     return views, gt, K
 
 
-def frames_per_second(seed: int, width: int, height: int, frames: int, repeats: int = 3) -> dict:
+# the settings before this benchmark's VO changes (OpenCV's defaults), measured in the same run for the ratio
+OPENCV_DEFAULTS = VoParams(min_gradient=10.0, iterations=(7, 7, 7, 10))
+KEYFRAME_FRAMES = 6  # a 30 Hz drive keeps every 6th frame as a keyframe (5 Hz)
+
+
+def frames_per_second(seed: int, width: int, height: int, frames: int, params: VoParams, repeats: int = 3) -> dict:
     views, _, K = _drive(seed, frames, width, height, drive=frames / 1800)
-    rates = []
+    rates, cpu = [], []
     for _ in range(repeats):
-        result = RgbdOdometry(K, VoParams()).run(iter(views))
+        t0 = time.process_time()
+        result = RgbdOdometry(K, params).run(iter(views))
+        cpu.append((time.process_time() - t0) / result.frames)
         rates.append(result.frames / result.seconds)
-    return {"width": width, "height": height, "frames": frames, "seed": seed, "frames_per_second_median": statistics.median(rates),
-            "frames_per_second_runs": rates}
+    return {"width": width, "height": height, "frames": frames, "seed": seed, "register_width": params.register_width,
+            "frames_per_second_median": statistics.median(rates), "frames_per_second_runs": rates,
+            "cpu_seconds_per_frame_median": statistics.median(cpu), "frames_per_cpu_second": 1 / statistics.median(cpu),
+            "load_average_1min": round(os.getloadavg()[0], 2)}
 
 
-def drift(seed: int, frames: int) -> dict:
-    views, gt, K = _drive(seed, frames, 320, 240, drive=frames / 1800)
-    result = RgbdOdometry(K, VoParams()).run(iter(views))
+def _keyframe_step_errors(G: np.ndarray, O: np.ndarray, n: int) -> tuple[float, float]:
+    """RMS per axis of the error of n-frame steps: (translation m, rotation rad)."""
+    E = np.array([invert(invert(G[i]) @ G[i + n]) @ invert(O[i]) @ O[i + n] for i in range(0, len(G) - n, n)])
+    return float(np.sqrt(np.mean(E[:, :3, 3] ** 2))), float(np.sqrt(np.mean(Rotation.from_matrix(E[:, :3, :3]).as_rotvec() ** 2)))
+
+
+def _drift_of(views: list, gt, K: np.ndarray, params: VoParams) -> dict:
+    result = RgbdOdometry(K, params).run(iter(views))
     G, O = gt.poses(), result.trajectory.poses()
     A = G[0] @ invert(O[0]) @ O
     path = float(np.sum(np.linalg.norm(np.diff(G[:, :3, 3], axis=0), axis=1)))
     end = float(np.linalg.norm(A[-1, :3, 3] - G[-1, :3, 3]))
     rmse = float(np.sqrt(np.mean(np.sum((A[:, :3, 3] - G[:, :3, 3]) ** 2, axis=1))))
-    return {"seed": seed, "frames": frames, "path_m": path, "end_drift_m": end, "drift_per_metre": end / path,
-            "anchored_rmse_m": rmse, "fallbacks": result.fallbacks}
+    step_t, step_r = _keyframe_step_errors(G, O, KEYFRAME_FRAMES)
+    return {"path_m": path, "end_drift_m": end, "drift_per_metre": end / path, "anchored_rmse_m": rmse,
+            "fallbacks": result.fallbacks, "keyframe_step_error_translation_m": step_t,
+            "keyframe_step_error_rotation_rad": step_r}
+
+
+def drift(seed: int, frames: int) -> dict:
+    views, gt, K = _drive(seed, frames, 320, 240, drive=frames / 1800)
+    return {"seed": seed, "frames": frames, **_drift_of(views, gt, K, VoParams()),
+            "opencv_defaults": _drift_of(views, gt, K, OPENCV_DEFAULTS)}
+
+
+def stated_keyframe_sigmas() -> dict:
+    p = VoParams()
+    return {"translation_m": p.frame_sigma_translation * np.sqrt(KEYFRAME_FRAMES),
+            "rotation_rad": p.frame_sigma_rotation * np.sqrt(KEYFRAME_FRAMES)}
 
 
 def tf_lookup_cost(samples: int = 30_000, keyframes: int = 3_000) -> dict:
@@ -86,18 +119,18 @@ def tf_lookup_cost(samples: int = 30_000, keyframes: int = 3_000) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--drift-seeds", default="502,503")
+    parser.add_argument("--drift-seeds", default="5104,5105,5106")
     parser.add_argument("--frames", type=int, default=240)
     args = parser.parse_args()
     info = machine_info()
     out = {"machine": info, "tf_lookup": tf_lookup_cost()}
     print(json.dumps(out["tf_lookup"]), flush=True)
-    out["vo_speed"] = [frames_per_second(501, 320, 240, 60), frames_per_second(501, 640, 480, 30)]
+    out["vo_speed"] = [frames_per_second(501, 320, 240, 60, VoParams()), frames_per_second(501, 640, 480, 30, VoParams()),
+                       frames_per_second(501, 640, 480, 30, replace(VoParams(), register_width=320))]
     print(json.dumps(out["vo_speed"]), flush=True)
     out["vo_drift"] = [drift(int(s), args.frames) for s in args.drift_seeds.split(",")]
+    out["vo_stated_keyframe_step_sigmas"] = stated_keyframe_sigmas()
     print(json.dumps(out["vo_drift"]), flush=True)
-    import os
-
     out["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(json.dumps(out, indent=1) + "\n")
