@@ -191,7 +191,7 @@ def scaled_intrinsics(K: np.ndarray, factor: int) -> np.ndarray:
 
 def _per_level(values: np.ndarray) -> np.ndarray:
     """OpenCV 5's per-pyramid-level setters read a vector of Mats: n levels are a square n x n array whose
-    row i starts with level i's value (a 1-D array would set one level and leave the rest unset)."""
+    row i starts with level i's value (a column vector sets one level only, a row vector crashes)."""
     return np.ascontiguousarray(np.tile(values[:, None], (1, len(values))))
 
 
