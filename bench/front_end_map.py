@@ -2,7 +2,7 @@
 
     python bench/front_end_map.py                                  # worlds 4301 (plain), 4302 (photo), both encoders
     python bench/front_end_map.py --seeds 4301 --encoders classic  # quicker; 4303:photo = world 4303, photo rooms
-    python bench/front_end_map.py --encoders tiny_dino --skip-missing --out bench/results/front_end_map_tiny_dino.json
+    python bench/front_end_map.py --encoders classic tiny_dino --skip-missing   # only the worlds whose front end ran
     python bench/front_end_map.py --work /tmp/fem                  # keep (and reuse) worlds and run folders
 
 For each world (the sample's shape: 84 keyframes at 5 Hz, 3 laps, 20 objects, 320x240, `loss-slam sim`) and

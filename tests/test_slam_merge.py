@@ -25,9 +25,8 @@ def test_a_viewpoint_duplicate_is_merged_in_the_graph_and_the_map(backend):
     assert len(result.landmarks) == 1 and result.lifecycle["merged"] == 1
     (merge,) = result.merges
     survivor = result.landmarks[0]
-    # merged before the in-between views: the two positions agree within part_extent, so the latent gate
-    # (cos(u, w) = 0.7) does not have to pass as well
-    assert survivor.id == merge["kept"] and merge["merged"] != merge["kept"] and merge["keyframe"] < 40
+    # merged once the in-between views pulled the latents together: the latent gate is never waived
+    assert survivor.id == merge["kept"] and merge["merged"] != merge["kept"] and merge["cosine"] > 0.8
     # every detection now sits on the survivor, in the map and in the graph (no factor on the merged key)
     n_detections = sum(len(f.objects) for f in dets)
     assert survivor.observations == n_detections
@@ -40,8 +39,7 @@ def test_a_viewpoint_duplicate_is_merged_in_the_graph_and_the_map(backend):
 
 def test_merging_rebuilds_the_mixtures_that_named_the_duplicate():
     gt, dets = viewpoint_world()
-    # without the part rule the duplicate waits for the in-between views, which are mixtures over both
-    result = run(dets, noisy_odometry(gt, 2, seed=0), "em", merge_part_extent=0.0)
+    result = run(dets, noisy_odometry(gt, 2, seed=0), "em")
     assert result.association_counts()["mixture"] > 0  # in-between views were ambiguous between the two
     gone = result.merges[0]["merged"]
     mixtures = [o for o in result.observations if o.kind == "mixture"]

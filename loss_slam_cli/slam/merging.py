@@ -11,11 +11,12 @@ it is confirmed or discarded first)
 3. their positions agree within a chi-square gate on the joint marginal: with d = p_a - p_b and
    S = Sigma_aa + Sigma_bb - Sigma_ab - Sigma_ba (the covariance of d from one iSAM2 joint query),
    D^2 = d^T S^-1 d < chi2.ppf(beta, 3).
-Parts of one object: two landmarks within `part_extent` of each other (a part of a small object) need only
-one of tests 2 and 3. A detection is the centroid of the object's visible surface, which moves with the
+Parts of one object: two landmarks within `part_extent` of each other (a part of a small object) that pass
+test 2 need not pass test 3. A detection is the centroid of the object's visible surface, which moves with the
 viewpoint by up to the object's radius: a copy made from another side fails test 3 (its marginal knows
-nothing of that bias) though it agrees in latent; a copy made from another texture of the object fails
-test 2 though its position agrees. Test 0 still keeps apart two objects seen side by side, however close.
+nothing of that bias) though it agrees in latent. Test 2 is never waived: two close objects that look
+different stay two (what the open-set map has over a geometric one), and test 0 still keeps apart two objects
+seen side by side, however close.
 Landmarks seen from the same poses are strongly correlated, so S is small and the gate is strict for
 them; two copies of one object made far apart in time (drift between them) have a large S.
 Only pairs with at least one landmark observed since the last check are tested, so the cost of a check
@@ -42,7 +43,7 @@ class MergeParams:
     radius: float = 1.5  # m, pre-filter (the search radius)
     every: int = 5  # keyframes between checks
     max_co_observed: float = 0.5  # share of keyframes with both landmarks seen, above which they are two objects
-    part_extent: float = 0.25  # m: closer landmarks need only one of the latent and position tests
+    part_extent: float = 0.25  # m: closer landmarks that pass the latent test need not pass the position test
 
     @cached_property
     def d2_max(self) -> float:
@@ -93,8 +94,8 @@ def merge_candidates(
         cos = float(lmap.latent(a) @ lmap.latent(b))
         latent_ok = geometric_only or cos > alpha
         part = float(np.linalg.norm(graph.point(a) - graph.point(b))) <= params.part_extent
-        if latent_ok or part:
-            kept.append((a, b, cos, latent_ok and part))
+        if latent_ok:
+            kept.append((a, b, cos, part))
         else:
             counts.rejected_latent += 1
     if not kept:
@@ -102,12 +103,12 @@ def merge_candidates(
     ids = sorted({j for a, b, _, _ in kept for j in (a, b)})
     marginal = graph.joint_marginal([landmark_key(j) for j in ids])
     out = []
-    for a, b, cos, either in kept:
+    for a, b, cos, part in kept:
         ka, kb = landmark_key(a), landmark_key(b)
         S = marginal.at(ka, ka) + marginal.at(kb, kb) - marginal.at(ka, kb) - marginal.at(kb, ka)
         d = graph.point(a) - graph.point(b)
         d2 = float(d @ np.linalg.solve(S, d))
-        if d2 < params.d2_max or either:
+        if d2 < params.d2_max or part:
             out.append(MergeCandidate(d2, a, b, cos))
         else:
             counts.rejected_position += 1
