@@ -139,3 +139,20 @@ def test_slam_odom_frame_not_in_the_tf_tree_is_an_error_not_a_fallback(tmp_path,
                 "odm", "--no-progress")
     assert_clean_error(r, "--odom-frame odm", "no frame 'odm' in the TF tree")
     assert not (tmp_path / "run" / "trajectory.tum").exists()
+
+
+@pytest.mark.parametrize("command", [["info"], ["slam", "--detections", "oracle", "--no-progress"]])
+@pytest.mark.parametrize("option", [["--rgb-topic", "/camera/rgb/image_color"], ["--odometry-topic", "/odom"],
+                                    ["--typestore", "ROS2_HUMBLE"], ["--groundtruth-frame", "world"]])
+def test_a_recording_option_on_a_tum_folder_is_refused(world, tmp_path, capsys, command, option):
+    """It used to be ignored without a word (the run used rgb.txt's images while the user meant a topic)."""
+    run = ["--run", tmp_path / "run"] if command[0] == "slam" else []
+    error = assert_clean_error(run_cli(capsys, command[0], world, *option, *run, *command[1:]), option[0], "TUM")
+    assert str(world) in error
+
+
+def test_eval_topic_with_nothing_before_the_colon(world, tmp_path, capsys):
+    """`--ref-topic :odom,base_link` was taken for /tf without a word."""
+    est = write(tmp_path / "est.txt", "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n2 2 0 0 0 0 0 1\n")
+    assert_clean_error(run_cli(capsys, "eval", est, world / "groundtruth.txt", "--ref-topic", ":odom,base_link"),
+                       "--ref-topic", "empty topic")

@@ -32,6 +32,9 @@ from loss_slam_cli.input_files import is_present, read_text
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.trajectory import Trajectory, read_tum
 
+# options that name a recording's topics or TF frames: on a TUM folder they would be silently ignored
+RECORDING_OPTIONS = ("rgb_topic", "depth_topic", "camera_info_topic", "odometry_topic", "odometry_frames",
+                     "groundtruth_topic", "groundtruth_frames", "groundtruth_frame", "typestore")
 RGB_LIST, DEPTH_LIST = "rgb.txt", "depth.txt"
 GROUNDTRUTH_FILE, ODOMETRY_FILE = "groundtruth.txt", "odometry.txt"
 
@@ -130,6 +133,7 @@ class TumSequence(IndexedSequence):
         folder = self.path
         if not folder.is_dir():
             raise InputError(folder, "not a folder (a TUM dataset is a folder with rgb.txt and depth.txt)")
+        _refuse_recording_options(folder, cfg)
         rgb_stamps, rgb_names = read_image_list(folder / RGB_LIST)
         depth_stamps, depth_names = read_image_list(folder / DEPTH_LIST)
         pairs = associate_one_to_one(rgb_stamps, depth_stamps, cfg.sync_tolerance)
@@ -144,9 +148,6 @@ class TumSequence(IndexedSequence):
         self._stamps = rgb_stamps[pairs[:, 0]]
         self._rgb = [folder / rgb_names[i] for i in pairs[:, 0]]
         self._depth = [folder / depth_names[j] for j in pairs[:, 1]]
-        if cfg.groundtruth_topic or cfg.groundtruth_frame:
-            option = "--groundtruth-topic" if cfg.groundtruth_topic else "--groundtruth-frame"
-            raise UsageError(f"{folder}: {option} needs a recording (bag or MCAP); a TUM folder's ground truth is its {GROUNDTRUTH_FILE}")
         self._groundtruth = _optional_trajectory(folder / GROUNDTRUTH_FILE)
         self.groundtruth_source = f"file {GROUNDTRUTH_FILE} (T_world_cam as stored)" if self._groundtruth is not None else ""
         self._odometry = _optional_trajectory(folder / ODOMETRY_FILE)
@@ -193,3 +194,11 @@ class TumSequence(IndexedSequence):
             "pairs": len(self),
             "tolerance_s": self._tolerance,
         }
+
+
+def _refuse_recording_options(folder: Path, cfg: DatasetConfig) -> None:
+    given = [key for key in RECORDING_OPTIONS if getattr(cfg, key)]
+    if given:
+        key = given[0]
+        raise UsageError(f"{folder}: --{key.replace('_', '-')} ([dataset] {key}) needs a recording (bag or MCAP); a TUM "
+                         f"folder has no topics or TF: its images are listed in {RGB_LIST}, its ground truth is {GROUNDTRUTH_FILE}")

@@ -56,7 +56,9 @@ def parse_topic_spec(text: str, option: str) -> TopicSpec:
         if not text:
             raise UsageError(f"{option}: empty topic")
         return TopicSpec(text)
-    topic, _, frames = text.rpartition(":")
+    topic, colon, frames = text.rpartition(":")
+    if colon and not topic.strip():
+        raise UsageError(f"{option} {text!r}: empty topic before ':' (write PARENT,CHILD for /tf, or /tf:PARENT,CHILD)")
     parts = [p.strip().lstrip("/") for p in frames.split(",")]
     if len(parts) != 2 or not all(parts):
         raise UsageError(f"{option} {text!r}: expected a topic, PARENT,CHILD or /tf:PARENT,CHILD")
