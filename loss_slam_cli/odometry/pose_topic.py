@@ -15,10 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from loss_slam_cli.datasets.extrinsics import body_to_camera, extrinsics_matrix
 from loss_slam_cli.datasets.sequence import PoseStream
-
-__all__ = ["body_to_camera", "covariance_sigmas", "extrinsics_matrix", "topic_poses"]
 
 
 def topic_poses(stream: PoseStream, T_body_cam: np.ndarray, poses_at_stamps: np.ndarray) -> np.ndarray:

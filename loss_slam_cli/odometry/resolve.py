@@ -19,11 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from loss_slam_cli.config import DatasetConfig, SlamConfig
+from loss_slam_cli.datasets.extrinsics import body_to_camera
 from loss_slam_cli.datasets.sequence import PoseStream, Sequence
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.keyframe_odometry import KeyframeOdometry
 from loss_slam_cli.odometry.keyframes import OdometrySpec, keyframe_odometry, odometry_at_keyframes, parse_odometry_spec
-from loss_slam_cli.odometry.pose_topic import body_to_camera, covariance_sigmas
+from loss_slam_cli.odometry.pose_topic import covariance_sigmas
 from loss_slam_cli.odometry.tf_chain import tf_chain_available, tf_chain_poses
 
 Notice = Callable[[str], None]

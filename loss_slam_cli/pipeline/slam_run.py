@@ -281,7 +281,7 @@ def _write_run(dataset_path: Path, layout: RunLayout, cfg: Config, run: Finished
         report["keyframes"]["skipped_realtime"] = run.realtime["skipped"]
         report["keyframes"]["total"] += run.realtime["skipped"]
         report["realtime"] = run.realtime
-        logging.getLogger(__name__).warning(notice(run.realtime))
+        _log.warning(notice(run.realtime))
     if run.groundtruth is not None:
         report["groundtruth"] = run.groundtruth_source or "the dataset's"
         if run.groundtruth_source and not run.groundtruth_source.startswith("file "):  # a choice among a recording's

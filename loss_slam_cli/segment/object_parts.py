@@ -22,14 +22,14 @@ The `authors` preset (their code exactly) does not join parts.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from loss_slam_cli.detections import Detection, FrameDetections
+from loss_slam_cli.segment.size_rules import length_scale
 
-_PAPER_PIXELS = 640 * 480
+_PAPER_IMAGE = (480, 640)  # the frame size the paper's rules are pixels of
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def join_parts(frame: FrameDetections, rules: PartRules) -> tuple[FrameDetection
     if len(dets) < 2:
         return frame, 0
     w, h = frame.image_size
-    contact = rules.contact_px * math.sqrt(w * h / _PAPER_PIXELS) if w > 0 and h > 0 else rules.contact_px
+    contact = rules.contact_px * length_scale((h, w), _PAPER_IMAGE) if w > 0 and h > 0 else rules.contact_px
     parent = list(range(len(dets)))
     for i in range(len(dets)):
         for j in range(i + 1, len(dets)):

@@ -26,9 +26,9 @@ class SizeRules:
     min_candidate_area: int
 
 
-def length_scale(load_shape: tuple[int, int]) -> float:
-    """sqrt(load-size pixels / the paper's): 1 at 350 x 467."""
-    return float((load_shape[0] * load_shape[1] / (PAPER_LOAD_SHAPE[0] * PAPER_LOAD_SHAPE[1])) ** 0.5)
+def length_scale(shape: tuple[int, int], reference: tuple[int, int] = PAPER_LOAD_SHAPE) -> float:
+    """sqrt(pixels of `shape` / pixels of `reference`): 1 at the paper's 350 x 467 load size by default."""
+    return float((shape[0] * shape[1] / (reference[0] * reference[1])) ** 0.5)
 
 
 def size_rules(load_shape: tuple[int, int], min_area: int, erosion_kernel: int, roi_margin: int,
