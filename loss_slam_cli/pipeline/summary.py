@@ -23,10 +23,12 @@ def summary_table(report: dict[str, Any], paths: dict[str, Path]) -> Table:
                       if lag["median"] is not None else f"{rt['rate']:g}x the recording's pace")
     per, cpu = report["per_keyframe_ms"], report["per_keyframe_cpu_ms"]
     rate, cpu_rate = report["keyframes_per_second"], report["keyframes_per_cpu_second"]
-    speed = f"{rate:.0f} keyframes/s" if rate else "-"
+    # keyframes_per_second is the loop's wall clock (with a streamed front end, the whole pipeline's);
+    # the CPU figures are the back end's alone
+    speed = f"{rate:.3g} keyframes/s" if rate else "-"
     if cpu_rate:
-        speed += f" ({cpu_rate:.0f} per CPU-second)"
-    speed += f", median {per['median']:.2f} ms/keyframe"
+        speed += f" (back end: {cpu_rate:.3g} per CPU-second)"
+    speed += f", back end median {per['median']:.2f} ms/keyframe"
     if cpu["last_over_first"]:
         speed += f", last 10 % / first 10 % (CPU): {cpu['last_over_first']:.2f}x"
     table.add_row("speed", speed)
