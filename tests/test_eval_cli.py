@@ -86,6 +86,17 @@ def test_plot_is_a_png_with_content(pair, tmp_path, capsys):
     assert (tmp_path / "again.png").read_bytes() == data  # deterministic
 
 
+def test_plot_format_follows_the_suffix_and_an_unknown_one_is_refused(pair, tmp_path, capsys):
+    gt, est = pair
+    for name, magic in (("eval.svg", b"<?xml"), ("eval.PDF", b"%PDF")):
+        code, _, err = run_eval(capsys, est, gt, "--plot", tmp_path / name)
+        assert code == 0, err
+        assert (tmp_path / name).read_bytes().startswith(magic)
+    code, _, err = run_eval(capsys, est, gt, "--plot", tmp_path / "eval.txt")
+    assert code == 2 and "eval.txt" in err and ".png" in err and "Traceback" not in err
+    assert not (tmp_path / "eval.txt").exists()
+
+
 def test_config_section_and_flags(pair, tmp_path, capsys):
     gt, est = pair
     cfg = tmp_path / "eval.toml"

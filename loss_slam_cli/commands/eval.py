@@ -167,7 +167,7 @@ def register(app: typer.Typer) -> None:
         plot_path: Optional[Path] = typer.Option(
             None,
             "--plot",
-            help="Write a PNG: trajectory coloured by APE over the ground truth, errors over time "
+            help="Write a plot (.png, .pdf or .svg): trajectory coloured by APE over the ground truth, errors over time "
             "(one colour scale and y-range for every estimate).",
             rich_help_panel=_OUT,
         ),
@@ -247,8 +247,13 @@ def register(app: typer.Typer) -> None:
             raise UsageError("--pose-relation point-distance-ratio is defined for the RPE only: add --rpe")
         if cfg.n_to_align != -1 and cfg.n_to_align < 3:
             raise UsageError(f"--n-to-align must be -1 (all) or at least 3, got {cfg.n_to_align}")
-        if cfg.t_max_diff < 0:
+        if not cfg.t_max_diff >= 0:  # NaN too; inf is "any difference", as in evo
             raise UsageError(f"--t-max-diff must be >= 0, got {cfg.t_max_diff}")
+        if plot_path is not None:
+            from loss_slam_cli.evaluate.plot import PLOT_FORMATS, plot_format
+
+            if plot_format(plot_path) is None and not plot_path.is_dir():  # a folder: named where it is written
+                raise UsageError(f"--plot {plot_path}: name a .{', .'.join(PLOT_FORMATS)} file")
         options = EvalOptions(
             t_max_diff=cfg.t_max_diff,
             t_offset=cfg.t_offset,

@@ -118,13 +118,23 @@ def evaluation_figure(reference: Trajectory, results: list[tuple[str, Evaluation
     return fig
 
 
-def figure_png(fig: Figure, dpi: int = 110) -> bytes:
+PLOT_FORMATS = ("png", "pdf", "svg")
+
+
+def plot_format(path: str | Path) -> str | None:
+    """The image format a plot path asks for by its suffix, or None when it is not one of PLOT_FORMATS."""
+    suffix = Path(path).suffix.lower().lstrip(".")
+    return suffix if suffix in PLOT_FORMATS else None
+
+
+def figure_bytes(fig: Figure, dpi: int = 110, fmt: str = "png") -> bytes:
     FigureCanvasAgg(fig)
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=dpi)
+    fig.savefig(buffer, format=fmt, dpi=dpi)
     return buffer.getvalue()
 
 
 def write_plot(path: str | Path, reference: Trajectory, results: list[tuple[str, EvaluationResult]]) -> None:
-    """Render `evaluation_figure` to a PNG file, atomically."""
-    write_bytes_atomic(path, figure_png(evaluation_figure(reference, results)))
+    """Render `evaluation_figure` to a PDF or SVG file by its suffix, else a PNG, atomically."""
+    fmt = plot_format(path) or "png"
+    write_bytes_atomic(path, figure_bytes(evaluation_figure(reference, results), fmt=fmt))
