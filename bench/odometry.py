@@ -22,6 +22,7 @@ from machine_info import machine_info
 from loss_slam_cli.config import SimConfig
 from loss_slam_cli.datasets.tf_tree import TfBuffer
 from loss_slam_cli.odometry.rgbd import RgbdOdometry, VoParams
+from loss_slam_cli.odometry.rgbd_noise import keyframe_step_covariance, step_sigmas
 from loss_slam_cli.sim.generate import render_params, robot_trajectory
 from loss_slam_cli.sim.keyframes import render_keyframe
 from loss_slam_cli.sim.render import default_intrinsics
@@ -87,9 +88,8 @@ def drift(seed: int, frames: int) -> dict:
 
 
 def stated_keyframe_sigmas() -> dict:
-    p = VoParams()
-    return {"translation_m": p.frame_sigma_translation * np.sqrt(KEYFRAME_FRAMES),
-            "rotation_rad": p.frame_sigma_rotation * np.sqrt(KEYFRAME_FRAMES)}
+    rotation, translation = step_sigmas(keyframe_step_covariance([], np.arange(KEYFRAME_FRAMES + 1.0), np.array([0.0, KEYFRAME_FRAMES]), 1.0))
+    return {"translation_m": translation, "rotation_rad": rotation}
 
 
 def tf_lookup_cost(samples: int = 30_000, keyframes: int = 3_000) -> dict:

@@ -21,6 +21,9 @@ class KeyframeOdometry:
     sigma_translation: float  # m per keyframe step
     label: str  # the source: tf | topic:NAME | file | rgbd | noisy-gt:M:SEED | a TUM path
     details: dict[str, Any] = field(default_factory=dict)  # what report.json records about the source
+    # 6x6 covariance of one keyframe step (rx, ry, rz, tx, ty, tz), where the source knows how its axes' errors
+    # go together (the built-in VO); None: diagonal from the two sigmas
+    covariance: np.ndarray | None = None
 
     def trajectory(self) -> Trajectory:
         return Trajectory.from_poses(self.timestamps[self.valid], self.poses[self.valid])

@@ -132,7 +132,8 @@ def _topic_odometry(sequence: Sequence, choice: Choice, stamps: np.ndarray, slam
 
 def _rgbd_odometry(sequence: Sequence, stamps: np.ndarray, dataset: DatasetConfig, slam: SlamConfig,
                    notice: Notice | None) -> KeyframeOdometry:
-    from loss_slam_cli.odometry.rgbd import RgbdOdometry, VoParams, keyframe_step_sigmas
+    from loss_slam_cli.odometry.rgbd import RgbdOdometry, VoParams
+    from loss_slam_cli.odometry.rgbd_noise import keyframe_step_covariance, step_sigmas
 
     frame_stamps = sequence.timestamps
     tol = dataset.sync_tolerance
@@ -150,10 +151,13 @@ def _rgbd_odometry(sequence: Sequence, stamps: np.ndarray, dataset: DatasetConfi
 
     result = RgbdOdometry(sequence.K, params).run(frames())
     poses, valid = odometry_at_keyframes(result.trajectory, stamps, slam.odometry_max_gap)
-    sigma_r, sigma_t = keyframe_step_sigmas(result, stamps, params)
+    covariance = keyframe_step_covariance(result.fallback_frames, result.trajectory.timestamps, stamps,
+                                          params.fallback_inflation)
+    sigma_r, sigma_t = step_sigmas(covariance)
     details = {"frames": result.frames, "fallbacks": result.fallbacks, "seconds": result.seconds,
-               "frames_per_second": result.frames / result.seconds if result.seconds > 0 else None}
-    return KeyframeOdometry(stamps, poses, valid, sigma_r, sigma_t, "rgbd", details)
+               "frames_per_second": result.frames / result.seconds if result.seconds > 0 else None,
+               "noise": "6x6 keyframe-step covariance, measured (odometry/rgbd_noise.py)"}
+    return KeyframeOdometry(stamps, poses, valid, sigma_r, sigma_t, "rgbd", details, covariance)
 
 
 def resolve_keyframe_odometry(sequence: Sequence, keyframe_stamps: np.ndarray, dataset: DatasetConfig,

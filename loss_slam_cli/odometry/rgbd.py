@@ -12,10 +12,8 @@ intensity gradient of at least `min_gradient` (OpenCV's 10 leaves a flat-coloure
 a view of one then slides sideways), and the finest pyramid level runs 3 iterations instead of 7 (as accurate,
 half the time). Frames wider than `register_width` are registered decimated, with K scaled.
 
-Noise model (docs/odometry.md): per frame, translation `frame_sigma_translation` m and rotation
-`frame_sigma_rotation` rad per axis, independent from frame to frame, so a keyframe step over n frames
-has sqrt(n) times that; a fallback frame counts `fallback_inflation` times (its variance). The two values
-are the measured RMS error of 6-frame steps on sim seeds 5101-5103, divided by sqrt(6).
+The noise model it states (a keyframe step's 6x6 covariance, measured) is odometry/rgbd_noise.py's; a
+fallback frame counts `fallback_inflation` frames there.
 """
 
 from __future__ import annotations
@@ -41,9 +39,7 @@ class VoParams:
     register_width: int = 640  # px; wider frames are registered at 1/2, 1/4... of their size (K scaled)
     max_speed: float = 3.0  # m/s; faster is a failed registration
     max_turn: float = 3.0  # rad/s
-    frame_sigma_translation: float = 0.0012  # m per frame and axis (measured, docs/odometry.md)
-    frame_sigma_rotation: float = 0.00013  # rad per frame and axis (measured)
-    fallback_inflation: float = 25.0  # variance factor of a constant-velocity frame
+    fallback_inflation: float = 25.0  # variance factor of a constant-velocity frame (odometry/rgbd_noise.py)
 
 
 @dataclass
@@ -203,16 +199,3 @@ def _scaled_step(step: np.ndarray, factor: float) -> np.ndarray:
     out[:3, :3] = Rotation.from_rotvec(Rotation.from_matrix(step[:3, :3]).as_rotvec() * factor).as_matrix()
     out[:3, 3] = step[:3, 3] * factor
     return out
-
-
-def keyframe_step_sigmas(result: VoResult, keyframe_stamps: np.ndarray, params: VoParams) -> tuple[float, float]:
-    """(rotation, translation) std of one keyframe step: per-frame sigmas over the frames between keyframes,
-    fallback frames inflated; the root-mean-square over the keyframe steps."""
-    stamps = result.trajectory.timestamps
-    weight = np.ones(len(stamps))
-    weight[result.fallback_frames] = params.fallback_inflation
-    cum = np.concatenate([[0.0], np.cumsum(weight[1:])])
-    idx = np.clip(np.searchsorted(stamps, keyframe_stamps), 0, len(stamps) - 1)
-    per_step = np.diff(cum[idx])
-    frames = float(np.mean(per_step)) if len(per_step) and np.mean(per_step) > 0 else 1.0
-    return params.frame_sigma_rotation * np.sqrt(frames), params.frame_sigma_translation * np.sqrt(frames)

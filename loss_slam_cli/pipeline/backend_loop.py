@@ -19,10 +19,10 @@ def backend_label(params: SlamParams, upper: bool = False) -> str:
 
 
 def odometry_noise(odometry: KeyframeOdometry) -> OdometryNoise:
-    """The source's per-keyframe sigmas; the nominal keyframe period is the median step of the valid stamps."""
+    """The source's per-keyframe sigmas (or covariance); the nominal keyframe period is the median step of the valid stamps."""
     valid = odometry.timestamps[odometry.valid]
     period = float(np.median(np.diff(valid))) if len(valid) > 1 else 1.0
-    return OdometryNoise(odometry.sigma_rotation, odometry.sigma_translation, period)
+    return OdometryNoise(odometry.sigma_rotation, odometry.sigma_translation, period, odometry.covariance)
 
 
 def run_backend(

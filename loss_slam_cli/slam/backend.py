@@ -9,7 +9,8 @@
 Per keyframe:
 1. X(i) with a prior (first keyframe) or a between-factor from the previous keyframe's odometry pose,
    initialised at the last estimate composed with the odometry step (the predicted pose). The step's
-   noise is the per-keyframe odometry sigma times sqrt(steps), steps = the gap in nominal keyframe periods;
+   noise is the per-keyframe odometry covariance (diagonal from the sigmas, or the source's full 6x6)
+   times steps, steps = the gap in nominal keyframe periods;
 2. gate every detection against the map (association.py) from the predicted pose and the joint marginal
    of the last pose and the candidates, propagated through the odometry step;
 3. no hypothesis -> a new landmark L(j) at the detection's world point and a plain bearing-range factor;
@@ -47,7 +48,7 @@ from loss_slam_cli.slam.factors import MixtureComponents, bearing_range_factor, 
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key, pose_key
 from loss_slam_cli.slam.landmark_map import CONFIRMED, DISCARDED, MERGED, TENTATIVE, LandmarkMap
 from loss_slam_cli.slam.merging import MergeCounts, MergeParams, merge_candidates, survivor
-from loss_slam_cli.slam.noise_model import MeasurementNoise, odometry_model, prior_model
+from loss_slam_cli.slam.noise_model import MeasurementNoise, odometry_covariance_model, odometry_model, prior_model
 from loss_slam_cli.trajectory import Trajectory
 
 BACKENDS = ("ml", "mm", "em")
@@ -87,11 +88,24 @@ class SlamParams:
 
 @dataclass(frozen=True)
 class OdometryNoise:
-    """Odometry noise of one nominal keyframe step; a gap of n periods gets sqrt(n) times these sigmas."""
+    """Odometry noise of one nominal keyframe step; a gap of n periods gets n times its covariance.
+
+    Diagonal from the two sigmas, unless `covariance` (6x6, gtsam's Pose3 tangent order rx, ry, rz, tx, ty,
+    tz) states the cross-axis terms a source knows of (the built-in VO's, docs/odometry.md)."""
 
     sigma_rotation: float  # rad
     sigma_translation: float  # m
     keyframe_period: float = 0.2  # s, the nominal time between keyframes (5 Hz)
+    covariance: np.ndarray | None = None
+
+    def step_model(self, dt: float) -> tuple[gtsam.noiseModel.Base, np.ndarray]:
+        """The noise model of a step of dt seconds and its 6x6 covariance."""
+        steps = max(1, round(dt / self.keyframe_period)) if self.keyframe_period > 0 else 1
+        if self.covariance is not None:
+            covariance = np.asarray(self.covariance, dtype=float) * steps
+            return odometry_covariance_model(covariance), covariance
+        sigmas = np.repeat([self.sigma_rotation, self.sigma_translation], 3) * math.sqrt(steps)
+        return odometry_model(sigmas[0], sigmas[3]), np.diag(sigmas**2)
 
 
 @dataclass
@@ -217,14 +231,14 @@ class Backend:
         i = len(self._stamps)
         T = np.asarray(odometry_pose, dtype=float)
         xk = pose_key(i)
-        delta = sigmas = None
+        delta = covariance = None
         if i == 0:
             pose = gtsam.Pose3(T)
             self._graph.add_factor(gtsam.PriorFactorPose3(xk, pose, self._prior))
         else:
             delta = gtsam.Pose3(np.linalg.solve(self._odometry[-1], T))
-            sigmas = self._step_sigmas(stamp - self._stamps[-1])
-            self._graph.add_factor(gtsam.BetweenFactorPose3(pose_key(i - 1), xk, delta, odometry_model(sigmas[0], sigmas[3])))
+            model, covariance = self.odometry_noise.step_model(stamp - self._stamps[-1])
+            self._graph.add_factor(gtsam.BetweenFactorPose3(pose_key(i - 1), xk, delta, model))
             pose = self._pose.compose(delta)  # type: ignore[union-attr]
         self._graph.add_value(xk, pose)
         self._stamps.append(float(stamp))
@@ -237,7 +251,7 @@ class Backend:
         t_odo = time.perf_counter()
         self._stage["lifecycle"] += t_odo - t_life
 
-        decisions = self._associate(i, pose, delta, sigmas, list(detections))
+        decisions = self._associate(i, pose, delta, covariance, list(detections))
         t_assoc = time.perf_counter()
         self._stage["association"] += t_assoc - t_odo
         self._graph.update()
@@ -258,20 +272,15 @@ class Backend:
         self._cpu.append(time.process_time() - c_start)
         return KeyframeEstimate(i, self._pose.matrix(), decisions, self.landmark_count)
 
-    def _step_sigmas(self, dt: float) -> np.ndarray:
-        noise = self.odometry_noise
-        steps = max(1, round(dt / noise.keyframe_period)) if noise.keyframe_period > 0 else 1
-        return np.repeat([noise.sigma_rotation, noise.sigma_translation], 3) * math.sqrt(steps)
-
     def _associate(
-        self, i: int, pose: gtsam.Pose3, delta: gtsam.Pose3 | None, sigmas: np.ndarray | None, dets: list[Detection]
+        self, i: int, pose: gtsam.Pose3, delta: gtsam.Pose3 | None, covariance: np.ndarray | None, dets: list[Detection]
     ) -> list[Observation]:
         if not dets:
             return []
         params, graph, lmap = self.params, self._graph, self._map
         trace: list[list[Candidate]] = []
         if i > 0 and len(lmap.grid):
-            hyps = gate_frame(graph, i - 1, delta, np.diag(sigmas**2), pose, dets, lmap, params.gates, params.noise, self._counts, trace)
+            hyps = gate_frame(graph, i - 1, delta, covariance, pose, dets, lmap, params.gates, params.noise, self._counts, trace)
         else:
             hyps = [[] for _ in dets]
         primary, remaining = exclusive_assignment(hyps, self._counts)

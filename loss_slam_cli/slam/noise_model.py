@@ -15,7 +15,8 @@ through the whole front end (bench/latent_gate.py: detections about their object
 detections, an unmeasured encoder) the fallbacks FALLBACK_PIXEL_SIGMA px and FALLBACK_RANGE_SIGMA m
 (+ range_sigma_quadratic * r^2) apply. A number always wins.
 
-Odometry between consecutive keyframes: diagonal in gtsam's Pose3 tangent order (rx, ry, rz, tx, ty, tz).
+Odometry between consecutive keyframes: in gtsam's Pose3 tangent order (rx, ry, rz, tx, ty, tz), diagonal
+from two sigmas, or a full 6x6 covariance where the source states how its axes' errors go together.
 """
 
 from __future__ import annotations
@@ -107,6 +108,14 @@ def odometry_model(sigma_rotation: float, sigma_translation: float) -> gtsam.noi
     s_r = _positive("odometry rotation sigma", sigma_rotation)
     s_t = _positive("odometry translation sigma", sigma_translation)
     return gtsam.noiseModel.Diagonal.Sigmas(np.array([s_r, s_r, s_r, s_t, s_t, s_t]))
+
+
+def odometry_covariance_model(covariance: np.ndarray) -> gtsam.noiseModel.Gaussian:
+    """Noise of one odometry step with cross-axis terms: a 6x6 covariance in the tangent order above."""
+    C = np.asarray(covariance, dtype=float)
+    if C.shape != (6, 6) or not np.all(np.isfinite(C)) or not np.allclose(C, C.T) or np.linalg.eigvalsh(C).min() <= 0:
+        raise UsageError(f"odometry covariance must be a symmetric positive definite 6x6 matrix, got {C.tolist()}")
+    return gtsam.noiseModel.Gaussian.Covariance(C)
 
 
 def prior_model(sigma: float) -> gtsam.noiseModel.Diagonal:
