@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from loss_slam_cli.config import SimConfig
 from loss_slam_cli.odometry.rgbd import RgbdOdometry, VoParams, decimate_depth, scaled_intrinsics
@@ -40,12 +41,27 @@ def test_a_tum_folder_without_odometry_runs_rgbd_vo_with_no_flag(rgbd_run):
     assert report["noise"]["odometry_sigma_translation_m"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet on this 1.9 m partial drive (no revisit): "
-                   "EM 0.0155 m vs VO 0.0122 m SE3-aligned APE (docs/odometry.md)")
 def test_em_on_top_of_the_vo_is_more_accurate_than_it(rgbd_run):
     _, report = rgbd_run
     ape = report["ape_vs_groundtruth"]
     assert ape["estimate"]["se3_rmse_m"] < ape["odometry"]["se3_rmse_m"]
+
+
+def test_the_vo_states_a_covariance_its_errors_fit_over_a_keyframe_window(tum30, rgbd_run):
+    """The stated 6x6 step covariance (cross-axis terms, bias inflated) against the VO's real errors over
+    windows of 10 keyframe steps: the mean normalised squared error stays near its 6 dof (7.9 here; the old
+    diagonal model of independent steps gave 37: over-confident, and EM on top of the VO was worse than it)."""
+    run, report = rgbd_run
+    C = np.array(report["noise"]["odometry_step_covariance"])
+    assert C.shape == (6, 6) and np.allclose(C, C.T) and abs(C[0, 4]) > 0.5 * np.sqrt(C[0, 0] * C[4, 4])
+    gt, odo = read_tum(tum30 / "groundtruth.txt"), read_tum(run / "odometry.tum")
+    G, O = gt.poses()[np.searchsorted(gt.timestamps, odo.timestamps)], odo.poses()
+    n, info, nees = 10, np.linalg.inv(10 * C), []
+    for i in range(len(O) - n):
+        E = invert(invert(G[i]) @ G[i + n]) @ invert(O[i]) @ O[i + n]
+        e = np.concatenate([Rotation.from_matrix(E[:3, :3]).as_rotvec(), E[:3, 3]])
+        nees.append(e @ info @ e)
+    assert np.mean(nees) < 2 * 6, np.mean(nees)  # not over-confident where landmarks are re-observed
 
 
 @pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet on this seed: 3.4 % end-point drift (2.7 % and "

@@ -88,6 +88,8 @@ def build_report(
             "range_sigma_m": f"{params.noise.range_sigma} + {params.noise.range_sigma_quadratic} * r^2",
             "odometry_sigma_rotation_rad": odometry.sigma_rotation,
             "odometry_sigma_translation_m": odometry.sigma_translation,
+            # 6x6 (rx, ry, rz, tx, ty, tz) where the source states one (rgbd), else null: diagonal from the sigmas
+            "odometry_step_covariance": None if odometry.covariance is None else np.asarray(odometry.covariance).tolist(),
             "mahalanobis_gate_d2": params.gates.d2_max,
         },
         "keyframes": {
