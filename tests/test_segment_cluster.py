@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from loss_slam_cli.errors import UsageError
+from loss_slam_cli.segment import cluster as cluster_module
 from loss_slam_cli.segment.cluster import cluster_descriptors, l2_normalise
 from loss_slam_cli.segment.saliency_vote import cluster_saliency, salient_clusters
 
@@ -110,6 +111,21 @@ def test_parallel_restarts_are_faiss_own_restart_loop_bit_for_bit(n_clusters, nr
         np.testing.assert_array_equal(other.labels, one.labels)
     xn = l2_normalise(x)
     faiss.omp_set_num_threads(1)
-    km = faiss.Kmeans(32, one.k, niter=300, nredo=nredo, seed=0, min_points_per_centroid=1)
-    km.train(np.ascontiguousarray(xn[::10]))
+    default = faiss.cvar.distance_compute_blas_threshold
+    faiss.cvar.distance_compute_blas_threshold = cluster_module._BLAS_FROM  # what cluster_descriptors runs faiss with
+    try:
+        km = faiss.Kmeans(32, one.k, niter=300, nredo=nredo, seed=0, min_points_per_centroid=1)
+        km.train(np.ascontiguousarray(xn[::10]))
+    finally:
+        faiss.cvar.distance_compute_blas_threshold = default
     np.testing.assert_array_equal(one.centroids, l2_normalise(km.centroids))
+
+
+def test_faiss_settings_are_restored_after_clustering():
+    # cluster_descriptors runs faiss on one thread with distances by BLAS; faiss' global settings are put back
+    import faiss
+
+    x, _, _ = blobs(3, n=2000, dim=16, noise=0.5, seed=4)
+    before = faiss.cvar.distance_compute_blas_threshold, faiss.omp_get_max_threads()
+    cluster_descriptors(x, nredo=2, threads=2)
+    assert (faiss.cvar.distance_compute_blas_threshold, faiss.omp_get_max_threads()) == before

@@ -130,6 +130,21 @@ def test_same_inputs_same_detections():
     assert [d.to_json() for d in a] == [d.to_json() for d in b]
 
 
+@pytest.mark.parametrize("preset", ["paper", "authors"])
+def test_grabcut_on_two_threads_gives_what_one_gives(preset):
+    # the candidates' GrabCuts run on cfg.threads threads; each seeds its own thread's RNG, so masks and
+    # detections are the same as on one thread
+    frame = paint_frame(seed=8)
+    features = features_for(frame)
+    one, two = (dataclasses.replace(apply_preset(SegmentConfig(preset=preset)), threads=t) for t in (1, 2))
+    a, debug_a = segment_frame(frame.rgb, frame.depth, frame.K, features, one)
+    b, debug_b = segment_frame(frame.rgb, frame.depth, frame.K, features, two)
+    assert [d.to_json() for d in a] == [d.to_json() for d in b] and len(a) >= 2
+    assert len(debug_a.instances) == len(debug_b.instances)
+    for x, y in zip(debug_a.instances, debug_b.instances):
+        np.testing.assert_array_equal(x.mask, y.mask)
+
+
 @pytest.mark.parametrize("cfg", [apply_preset(SegmentConfig(preset="fast")), SegmentConfig(elbow_pick="previous")])
 def test_fast_preset_and_elbow_previous_also_recover_the_objects(cfg):
     frame = paint_frame(seed=7)

@@ -37,6 +37,7 @@ ELBOW_PICKS = ("stop", "previous")
 # Mean squared distance (unit vectors) below which a fit is perfect: FAISS computes |x|^2 + |c|^2 - 2 x.c
 # in float32, so identical vectors come out ~1e-6 apart; real descriptors are ~0.1 from their centroid.
 _PERFECT_FIT = 1e-5
+_BLAS_FROM = 20  # queries from which faiss computes distances with BLAS (the default of earlier faiss releases)
 
 
 @dataclass
@@ -142,8 +143,11 @@ def cluster_descriptors(
     if len(x) == 0:
         return Clustering(labels=np.zeros(0, np.int64), centroids=np.zeros((0, x.shape[1]), np.float32), ssd=[])
     train = np.ascontiguousarray(x[::train_every])
-    previous_threads = faiss.omp_get_max_threads()
+    previous_threads, previous_blas = faiss.omp_get_max_threads(), faiss.cvar.distance_compute_blas_threshold
     faiss.omp_set_num_threads(1)  # the searches too: one thread, as in every training
+    # distances by BLAS (faiss uses it from this many queries on; its default, 128,000, is above every training
+    # set here): ~10 % less k-means time, the same k and clusters on the benchmark frames (docs/segment.md)
+    faiss.cvar.distance_compute_blas_threshold = _BLAS_FROM
     pool = ThreadPoolExecutor(threads) if threads > 1 else None
     try:
         fits: list[tuple[np.ndarray, np.ndarray]] = []
@@ -165,5 +169,6 @@ def cluster_descriptors(
         if pool is not None:
             pool.shutdown()
         faiss.omp_set_num_threads(previous_threads)
+        faiss.cvar.distance_compute_blas_threshold = previous_blas
     centroids, labels = fits[chosen - 1]
     return Clustering(labels=labels, centroids=l2_normalise(centroids), ssd=ssd)

@@ -152,30 +152,50 @@ def _grabcut(image: np.ndarray, labels: np.ndarray, iterations: int, seed: int) 
     return True
 
 
-def refine_candidates(
+def refine_clusters(
     image: np.ndarray,
-    mask: np.ndarray,
+    masks: list[np.ndarray],
     erosion_kernel: int,
     iterations: int,
     seed: int,
     roi_margin: int,
     max_pixels: int,
     min_candidate_area: int,
-    unsure: np.ndarray | None = None,
-) -> np.ndarray:
-    """GrabCut per candidate: each 4-connected component of a cluster mask (at least `min_candidate_area`
-    pixels) refined on its own region; the union. roi_margin 0: one whole-image GrabCut (the authors')."""
-    if roi_margin <= 0:
-        return grabcut_refine(image, mask, erosion_kernel, iterations, seed)
+    unsure: list[np.ndarray | None],
+    threads: int = 1,
+) -> list[np.ndarray]:
+    """GrabCut per candidate of each cluster mask: each 4-connected component (at least `min_candidate_area`
+    pixels) refined on its own region (unsure: one per mask, see grabcut_refine); per mask the union.
+    roi_margin 0: one whole-image GrabCut per mask (the authors'). The candidates of all masks run on
+    `threads` threads; each GrabCut seeds OpenCV's RNG of its own thread right before it runs (OpenCV's RNG
+    is per thread), so the result does not depend on the thread count."""
     import cv2
 
-    n, label_image, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
-    out = np.zeros(mask.shape, bool)
-    for comp in range(1, n):
-        if int(stats[comp, cv2.CC_STAT_AREA]) < min_candidate_area:
+    tasks: list[tuple[int, np.ndarray]] = []  # (which mask, the candidate: a component or the whole mask)
+    for i, mask in enumerate(masks):
+        if roi_margin <= 0:
+            tasks.append((i, mask))
             continue
-        out |= grabcut_refine(image, label_image == comp, erosion_kernel, iterations, seed, roi_margin, max_pixels,
-                              unsure)
+        n, label_image, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
+        tasks += [(i, label_image == comp) for comp in range(1, n)
+                  if int(stats[comp, cv2.CC_STAT_AREA]) >= min_candidate_area]
+
+    def run(task: tuple[int, np.ndarray]) -> np.ndarray:
+        i, candidate = task
+        if roi_margin <= 0:
+            return grabcut_refine(image, candidate, erosion_kernel, iterations, seed)
+        return grabcut_refine(image, candidate, erosion_kernel, iterations, seed, roi_margin, max_pixels, unsure[i])
+
+    if threads > 1 and len(tasks) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(min(threads, len(tasks))) as pool:
+            refined = list(pool.map(run, tasks))
+    else:
+        refined = [run(t) for t in tasks]
+    out = [np.zeros(m.shape, bool) for m in masks]
+    for (i, _), fg in zip(tasks, refined):
+        out[i] |= fg
     return out
 
 

@@ -17,7 +17,7 @@ from loss_slam_cli.detections import Detection
 from loss_slam_cli.feature_store import FrameFeatures
 from loss_slam_cli.errors import InputError
 from loss_slam_cli.segment.cluster import Clustering, cluster_descriptors, kmeans_for
-from loss_slam_cli.segment.instances import ComponentCounts, Instance, drop_duplicates, refine_candidates, split_components
+from loss_slam_cli.segment.instances import ComponentCounts, Instance, drop_duplicates, refine_clusters, split_components
 from loss_slam_cli.segment.lift import lift_mask
 from loss_slam_cli.segment.resample import grid_to_image, resize_rgb
 from loss_slam_cli.segment.presets import region_rules
@@ -103,11 +103,11 @@ def segment_frame(
                        region.grabcut_max_pixels)
     union = np.isin(label_image, salient) if region.grow_into_salient else None
     candidates: list[Instance] = []
-    for c in salient:
-        m = label_image == c
-        refined = refine_candidates(image, m, rules.erosion_kernel, cfg.grabcut_iterations, cfg.seed,
+    masks = [label_image == c for c in salient]
+    refined_masks = refine_clusters(image, masks, rules.erosion_kernel, cfg.grabcut_iterations, cfg.seed,
                                     rules.roi_margin, rules.grabcut_max_pixels, rules.min_candidate_area,
-                                    None if union is None else union & ~m)
+                                    [None if union is None else union & ~m for m in masks], cfg.threads)
+    for c, refined in zip(salient, refined_masks):
         instances, counts = split_components(refined, c, rules.min_area, cfg.drop_border)
         debug.counts.add(counts)
         candidates += instances

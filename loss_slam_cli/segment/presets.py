@@ -17,9 +17,10 @@ from loss_slam_cli.segment.cluster import ELBOW_PICKS
 
 PRESETS: dict[str, dict[str, Any]] = {
     "authors": {},  # exactly the authors' code: one whole-image GrabCut per salient cluster
-    # threads: k-means restarts on 2 threads, the same clusters as on one (segment/cluster.py)
-    "paper": {"grabcut_roi_margin": 24, "threads": 2},
-    "fast": {"grabcut_roi_margin": 24, "nredo": 3, "threads": 2},
+    # threads: k-means restarts and GrabCut candidates on 2 threads, the same results as on one;
+    # grabcut_iterations 3: the same recall and precision as 5 on the tuning worlds (docs/segment.md)
+    "paper": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "threads": 2},
+    "fast": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "nredo": 3, "threads": 2},
 }
 
 
@@ -40,7 +41,7 @@ class RegionRules:
 
 REGION_RULES: dict[str, RegionRules] = {
     "authors": RegionRules(),
-    "paper": RegionRules(grabcut_max_pixels=16384, grow_into_salient=True, duplicate_iou=0.5),
+    "paper": RegionRules(grabcut_max_pixels=8192, grow_into_salient=True, duplicate_iou=0.5),
     "fast": RegionRules(grabcut_max_pixels=4096, grow_into_salient=True, duplicate_iou=0.5),
 }
 
