@@ -12,6 +12,11 @@ intensity gradient of at least `min_gradient` (OpenCV's 10 leaves a flat-coloure
 a view of one then slides sideways), and the finest pyramid level runs 3 iterations instead of 7 (as accurate,
 half the time). Frames wider than `register_width` are registered decimated, with K scaled.
 
+What goes into OpenCV matters as much: its registrations take too little of the forward motion (the drift is
+mostly a lost part of the path), less so the smoother the grey image (OpenCV samples it at the nearest pixel
+and takes its gradients from 3x3 Sobels: a Gaussian of `image_smoothing` px) and with the ICP normals taken
+by central differences of the smoothed depth (`depth_normals`) rather than OpenCV's own (FALS, 5x5 window).
+
 Noise model (docs/odometry.md): per frame, translation `frame_sigma_translation` m and rotation
 `frame_sigma_rotation` rad per axis, independent from frame to frame, so a keyframe step over n frames
 has sqrt(n) times that; a fallback frame counts `fallback_inflation` times (its variance). The two values
@@ -36,6 +41,8 @@ class VoParams:
     ref_rotation: float = 0.05  # rad
     ref_frames: int = 3
     depth_smoothing: float = 6.0  # px at 320 px wide, Gaussian over the valid depth before registration; 0 = none
+    image_smoothing: float = 2.0  # px at 320 px wide, Gaussian on the grey image; 0 = none
+    own_normals: bool = True  # ICP normals by central differences of the smoothed depth; False = OpenCV's (FALS)
     min_gradient: float = 1.0  # intensity gradient (OpenCV's scale) a pixel needs to enter the photometric term
     iterations: tuple[int, ...] = (3, 7, 7, 10)  # per pyramid level, finest first (OpenCV's default 7, 7, 7, 10)
     register_width: int = 640  # px; wider frames are registered at 1/2, 1/4... of their size (K scaled)
@@ -116,8 +123,15 @@ class RgbdOdometry:
             rgb = cv2.resize(np.ascontiguousarray(rgb[: h * f, : w * f]), (w, h), interpolation=cv2.INTER_AREA)
             depth = decimate_depth(depth, f)
         gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
-        sigma = self.params.depth_smoothing * depth.shape[1] / 320.0
-        frame = cv2.OdometryFrame(smooth_depth(np.ascontiguousarray(depth), sigma), gray)
+        scale = depth.shape[1] / 320.0
+        if self.params.image_smoothing > 0:
+            gray = cv2.GaussianBlur(gray, (0, 0), self.params.image_smoothing * scale)
+        smoothed = smooth_depth(np.ascontiguousarray(depth), self.params.depth_smoothing * scale)
+        if self.params.own_normals:
+            normals = depth_normals(smoothed, scaled_intrinsics(self._K, f))
+            frame = cv2.OdometryFrame(image=gray, depth=smoothed, normals=normals)
+        else:
+            frame = cv2.OdometryFrame(smoothed, gray)
         self._odometry.prepareFrame(frame)
         return frame
 
@@ -169,6 +183,29 @@ class RgbdOdometry:
             poses.append(pose)
         trajectory = Trajectory.from_poses(np.array(stamps), np.array(poses))
         return VoResult(trajectory, len(stamps), len(fallback_frames), fallback_frames, time.perf_counter() - t0)
+
+
+def depth_normals(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Unit normals (H, W, 4 float32, the 4th 0; NaN where a pixel or one of its 4 neighbours has no depth or on
+    the border) of float32 depth (0 = none): the cross product of the central differences of the 3-D points
+    along the rows and the columns."""
+    import cv2
+
+    h, w = depth.shape
+    x = ((np.arange(w, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0]))[None, :]
+    y = ((np.arange(h, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]))[:, None]
+    z = np.where(depth > 0, depth, np.float32(np.nan)).astype(np.float32)
+    points = (z * x, z * y, z)
+    k = np.array([[-1.0, 0.0, 1.0]], dtype=np.float32)  # the centre's 0 still carries its NaN
+    ax, ay, az = (cv2.filter2D(c, -1, k, borderType=cv2.BORDER_CONSTANT) for c in points)
+    bx, by, bz = (cv2.filter2D(c, -1, k.T, borderType=cv2.BORDER_CONSTANT) for c in points)
+    nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+    out = cv2.merge([nx * inv, ny * inv, nz * inv, np.zeros_like(nx)])
+    out[[0, -1]] = np.nan
+    out[:, [0, -1]] = np.nan
+    return out
 
 
 def decimate_depth(depth: np.ndarray, factor: int) -> np.ndarray:
