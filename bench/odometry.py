@@ -1,9 +1,11 @@
 """Odometry benchmarks: RGB-D VO frames/s (320x240, 640x480), VO drift per metre on 30 Hz sim drives,
-TF lookup cost per keyframe. Speed seed 501, drift seeds 5104-5106, TF 504 (used by no test or default; the VO's
-settings were chosen on 5101-5103). Frames/s are wall-clock medians of repeats and, load-robust, 1 / the CPU time
-(time.process_time, all threads) per frame. Writes bench/results/odometry.json.
+TF lookup cost per keyframe. Speed seed 501, drift seeds 5104-5106 (held out since session 3) and 5121-5126
+(fresh in session 4), TF 504 (used by no test or default; the VO's settings were chosen on 5101-5103 and
+5111-5115). Frames/s are wall-clock medians of repeats and, load-robust, 1 / the CPU time (time.process_time,
+all threads) per frame; the previous settings (session 3: no image smoothing, OpenCV's normals) run in the same
+process for the ratio. Writes bench/results/odometry.json.
 
-    python bench/odometry.py [--drift-seeds 5104,5105,5106] [--frames 240]
+    python bench/odometry.py [--drift-seeds 5104,5105,5106,5121,...] [--frames 240]
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import json
 import os
 import statistics
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -43,22 +46,32 @@ def _drive(seed: int, frames: int, width: int, height: int, drive: float):
 
 
 # the settings before this benchmark's VO changes (OpenCV's defaults), measured in the same run for the ratio
-OPENCV_DEFAULTS = VoParams(min_gradient=10.0, iterations=(7, 7, 7, 10))
+OPENCV_DEFAULTS = VoParams(min_gradient=10.0, iterations=(7, 7, 7, 10), image_smoothing=0.0, own_normals=False)
+# session 3's settings: the grey image as it is and OpenCV's own ICP normals
+PREVIOUS = VoParams(image_smoothing=0.0, own_normals=False)
+HELD_OUT, FRESH = "5104,5105,5106", "5121,5122,5123,5124,5125,5126"
 KEYFRAME_FRAMES = 6  # a 30 Hz drive keeps every 6th frame as a keyframe (5 Hz)
 
 
-def frames_per_second(seed: int, width: int, height: int, frames: int, params: VoParams, repeats: int = 3) -> dict:
+def frames_per_second(seed: int, width: int, height: int, frames: int, settings: dict[str, VoParams],
+                      repeats: int = 3) -> dict:
+    """Frames/s of each named setting on the same rendered frames, their repeats interleaved (a load that
+    changes during the run then weighs on all of them alike)."""
     views, _, K = _drive(seed, frames, width, height, drive=frames / 1800)
-    rates, cpu = [], []
+    rates: dict[str, list[float]] = {name: [] for name in settings}
+    cpu: dict[str, list[float]] = {name: [] for name in settings}
     for _ in range(repeats):
-        t0 = time.process_time()
-        result = RgbdOdometry(K, params).run(iter(views))
-        cpu.append((time.process_time() - t0) / result.frames)
-        rates.append(result.frames / result.seconds)
-    return {"width": width, "height": height, "frames": frames, "seed": seed, "register_width": params.register_width,
-            "frames_per_second_median": statistics.median(rates), "frames_per_second_runs": rates,
-            "cpu_seconds_per_frame_median": statistics.median(cpu), "frames_per_cpu_second": 1 / statistics.median(cpu),
-            "load_average_1min": round(os.getloadavg()[0], 2)}
+        for name, params in settings.items():
+            t0 = time.process_time()
+            result = RgbdOdometry(K, params).run(iter(views))
+            cpu[name].append((time.process_time() - t0) / result.frames)
+            rates[name].append(result.frames / result.seconds)
+    return {name: {"width": width, "height": height, "frames": frames, "seed": seed,
+                   "register_width": params.register_width,
+                   "frames_per_second_median": statistics.median(rates[name]), "frames_per_second_runs": rates[name],
+                   "cpu_seconds_per_frame_median": statistics.median(cpu[name]),
+                   "frames_per_cpu_second": 1 / statistics.median(cpu[name]),
+                   "load_average_1min": round(os.getloadavg()[0], 2)} for name, params in settings.items()}
 
 
 def _keyframe_step_errors(G: np.ndarray, O: np.ndarray, n: int) -> tuple[float, float]:
@@ -83,6 +96,7 @@ def _drift_of(views: list, gt, K: np.ndarray, params: VoParams) -> dict:
 def drift(seed: int, frames: int) -> dict:
     views, gt, K = _drive(seed, frames, 320, 240, drive=frames / 1800)
     return {"seed": seed, "frames": frames, **_drift_of(views, gt, K, VoParams()),
+            "previous_settings": _drift_of(views, gt, K, PREVIOUS),
             "opencv_defaults": _drift_of(views, gt, K, OPENCV_DEFAULTS)}
 
 
@@ -119,16 +133,26 @@ def tf_lookup_cost(samples: int = 30_000, keyframes: int = 3_000) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--drift-seeds", default="5104,5105,5106")
+    parser.add_argument("--drift-seeds", default=f"{HELD_OUT},{FRESH}")
     parser.add_argument("--frames", type=int, default=240)
+    parser.add_argument("--jobs", type=int, default=1, help="processes for the drift seeds (after the speed runs)")
     args = parser.parse_args()
     info = machine_info()
     out = {"machine": info, "tf_lookup": tf_lookup_cost()}
     print(json.dumps(out["tf_lookup"]), flush=True)
-    out["vo_speed"] = [frames_per_second(501, 320, 240, 60, VoParams()), frames_per_second(501, 640, 480, 30, VoParams()),
-                       frames_per_second(501, 640, 480, 30, replace(VoParams(), register_width=320))]
-    print(json.dumps(out["vo_speed"]), flush=True)
-    out["vo_drift"] = [drift(int(s), args.frames) for s in args.drift_seeds.split(",")]
+    small = frames_per_second(501, 320, 240, 60, {"new": VoParams(), "previous": PREVIOUS})
+    large = frames_per_second(501, 640, 480, 30, {"new": VoParams(), "previous": PREVIOUS,
+                                                  "half_size": replace(VoParams(), register_width=320)})
+    out["vo_speed"] = [small["new"], large["new"], large["half_size"]]
+    out["vo_speed_previous_settings"] = [small["previous"], large["previous"]]
+    out["vo_speed_cpu_ratio_new_over_previous"] = [
+        run["new"]["cpu_seconds_per_frame_median"] / run["previous"]["cpu_seconds_per_frame_median"] for run in (small, large)]
+    out["vo_speed_wall_ratio_new_over_previous"] = [
+        run["new"]["frames_per_second_median"] / run["previous"]["frames_per_second_median"] for run in (small, large)]
+    print(json.dumps(out["vo_speed"]), json.dumps(out["vo_speed_previous_settings"]), flush=True)
+    seeds = [int(s) for s in args.drift_seeds.split(",")]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        out["vo_drift"] = list(pool.map(drift, seeds, [args.frames] * len(seeds)))
     out["vo_stated_keyframe_step_sigmas"] = stated_keyframe_sigmas()
     print(json.dumps(out["vo_drift"]), flush=True)
     out["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)

@@ -40,16 +40,12 @@ def test_a_tum_folder_without_odometry_runs_rgbd_vo_with_no_flag(rgbd_run):
     assert report["noise"]["odometry_sigma_translation_m"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet on this 1.9 m partial drive (no revisit): "
-                   "EM 0.0155 m vs VO 0.0122 m SE3-aligned APE (docs/odometry.md)")
 def test_em_on_top_of_the_vo_is_more_accurate_than_it(rgbd_run):
     _, report = rgbd_run
     ape = report["ape_vs_groundtruth"]
     assert ape["estimate"]["se3_rmse_m"] < ape["odometry"]["se3_rmse_m"]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet on this seed: 3.4 % end-point drift (2.7 % and "
-                   "3.0 % on bench seeds 5104, 5106, 5.5 % on 5105; docs/odometry.md)")
 def test_vo_drift_is_at_most_3_percent_of_the_path(tum30, rgbd_run):
     run, _ = rgbd_run
     gt = read_tum(tum30 / "groundtruth.txt")

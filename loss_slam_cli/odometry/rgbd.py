@@ -48,8 +48,8 @@ class VoParams:
     register_width: int = 640  # px; wider frames are registered at 1/2, 1/4... of their size (K scaled)
     max_speed: float = 3.0  # m/s; faster is a failed registration
     max_turn: float = 3.0  # rad/s
-    frame_sigma_translation: float = 0.0012  # m per frame and axis (measured, docs/odometry.md)
-    frame_sigma_rotation: float = 0.00013  # rad per frame and axis (measured)
+    frame_sigma_translation: float = 0.0004  # m per frame and axis (measured, docs/odometry.md)
+    frame_sigma_rotation: float = 0.00015  # rad per frame and axis (measured)
     fallback_inflation: float = 25.0  # variance factor of a constant-velocity frame
 
 
@@ -196,15 +196,16 @@ def depth_normals(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     y = ((np.arange(h, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]))[:, None]
     z = np.where(depth > 0, depth, np.float32(np.nan)).astype(np.float32)
     points = (z * x, z * y, z)
-    k = np.array([[-1.0, 0.0, 1.0]], dtype=np.float32)  # the centre's 0 still carries its NaN
+    k = np.array([[-1.0, 0.0, 1.0]], dtype=np.float32)
     ax, ay, az = (cv2.filter2D(c, -1, k, borderType=cv2.BORDER_CONSTANT) for c in points)
     bx, by, bz = (cv2.filter2D(c, -1, k.T, borderType=cv2.BORDER_CONSTANT) for c in points)
     nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
     out = cv2.merge([nx * inv, ny * inv, nz * inv, np.zeros_like(nx)])
-    out[[0, -1]] = np.nan
-    out[:, [0, -1]] = np.nan
+    out[np.isnan(z), :3] = np.nan
+    out[[0, -1], :, :3] = np.nan
+    out[:, [0, -1], :3] = np.nan
     return out
 
 
