@@ -64,8 +64,6 @@ def test_the_vo_states_a_covariance_its_errors_fit_over_a_keyframe_window(tum30,
     assert np.mean(nees) < 2 * 6, np.mean(nees)  # not over-confident where landmarks are re-observed
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11's goal, not met yet on this seed: 3.4 % end-point drift (2.7 % and "
-                   "3.0 % on bench seeds 5104, 5106, 5.5 % on 5105; docs/odometry.md)")
 def test_vo_drift_is_at_most_3_percent_of_the_path(tum30, rgbd_run):
     run, _ = rgbd_run
     gt = read_tum(tum30 / "groundtruth.txt")
