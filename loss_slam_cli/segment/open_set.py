@@ -2,7 +2,8 @@
 
 cluster (faiss k-means, elbow) -> saliency vote -> per salient cluster: mask at load size, erosion +
 GrabCut, connected components, filters -> per instance: latent = its cluster's centroid, 3-D point from
-depth. Pure: no files, no global state beyond the seeded RNGs.
+depth; instances that are a piece of the floor or a wall are dropped (segment/surface_rules.py, presets
+`paper` and `fast`). Pure: no files, no global state beyond the seeded RNGs.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from loss_slam_cli.segment.resample import grid_to_image, resize_rgb
 from loss_slam_cli.segment.presets import region_rules
 from loss_slam_cli.segment.saliency_vote import cluster_saliency, salient_clusters
 from loss_slam_cli.segment.size_rules import size_rules
+from loss_slam_cli.segment.surface_rules import fit_surface, is_room_surface, surface_rules
 
 
 @dataclass
@@ -36,9 +38,10 @@ class OpenSetDebug:
     salient: list[int]
     saliency_threshold: float = 0.0
     instances: list[Instance] = field(default_factory=list)  # kept components, in detection order
-    lifted: list[bool] = field(default_factory=list)  # per instance: had valid depth (is a detection)
+    lifted: list[bool] = field(default_factory=list)  # per instance: is a detection (valid depth, not room surface)
     counts: ComponentCounts = field(default_factory=ComponentCounts)
     dropped_no_depth: int = 0
+    dropped_surface: int = 0  # instances that were a piece of the floor or a wall
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -51,6 +54,7 @@ class OpenSetDebug:
             "dropped_border": self.counts.dropped_border,
             "dropped_duplicate": self.counts.dropped_duplicate,
             "dropped_no_depth": self.dropped_no_depth,
+            "dropped_surface": self.dropped_surface,
         }
 
 
@@ -114,14 +118,22 @@ def segment_frame(
     if region.duplicate_iou > 0:
         candidates, debug.counts.dropped_duplicate = drop_duplicates(candidates, region.duplicate_iou)
         debug.counts.kept -= debug.counts.dropped_duplicate
+    surface = surface_rules(cfg.preset)
     detections: list[Detection] = []
     for inst in candidates:
         lifted = lift_mask(inst.mask, depth, K, rgb.shape[:2], rules.erosion_kernel)
         debug.instances.append(inst)
-        debug.lifted.append(lifted is not None)
         if lifted is None:
+            debug.lifted.append(False)
             debug.dropped_no_depth += 1
             continue
+        if surface is not None and is_room_surface(
+            fit_surface(inst.mask, depth, K, rgb.shape[:2], rules.erosion_kernel, surface), surface
+        ):
+            debug.lifted.append(False)
+            debug.dropped_surface += 1
+            continue
+        debug.lifted.append(True)
         latent = clustering.centroids[inst.cluster].astype(np.float64)
         detections.append(lifted.detection(latent, cluster=inst.cluster, saliency=float(mean_saliency[inst.cluster])))
     return detections, debug

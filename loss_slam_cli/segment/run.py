@@ -38,6 +38,7 @@ from loss_slam_cli.segment.ground_truth import find_ground_truth, ground_truth_i
 from loss_slam_cli.segment.object_parts import join_parts, part_rules
 from loss_slam_cli.segment.presets import apply_preset, region_rules
 from loss_slam_cli.segment.resample import resize_nearest
+from loss_slam_cli.segment.surface_rules import surface_rules
 
 if TYPE_CHECKING:
     from loss_slam_cli.segment.closed_set import ExternalDetections
@@ -276,6 +277,8 @@ def _open_set(
     params = {k: getattr(cfg, k) for k in _OPEN_SET_KEYS}
     params["preset"] = cfg.preset  # a preset also sets rules that are not options (segment/presets.py)
     params["region_rules"] = dataclasses.asdict(region_rules(cfg.preset))  # so a change of them recomputes
+    surface = surface_rules(cfg.preset)
+    params["surface_rules"] = None if surface is None else dataclasses.asdict(surface)
     if cfg.device != "cpu":  # a GPU k-means' centroids differ from faiss' in the last digits
         params["device"] = cfg.device
     truth = find_ground_truth(dataset_id["path"])

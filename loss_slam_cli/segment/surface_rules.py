@@ -1,0 +1,130 @@
+"""Room surfaces are not objects: a candidate whose 3-D points are a piece of the floor or a wall is dropped.
+
+A textured floor, wall or rug (brick, gravel, a carpet) can be salient and of one colour over a patch of
+an object's size, so k-means, the saliency vote and GrabCut turn it into an instance; every size, border
+and depth rule lets it through. Its geometry does not: the patch is flat and its surface goes on past
+the mask's outline, while an object stands out in depth from what is around it. From the frame's depth
+(at the depth image's resolution, the mask resampled there) a candidate is room surface when
+1. its points (the mask eroded by the kernel, valid depth) lie on one plane: a least-squares plane, then
+   refitted on its inliers, holds at least `min_planar` of them within the depth tolerance, and
+2. that plane goes on outside the mask: of the valid depth in a ring `ring_px` wide around the mask (pixels
+   of a 640 x 480 image, scaled with the image), at least `min_continued` lies on the plane within the
+   tolerance. An object's own flat face fails this: past its outline the depth steps back to the
+   floor or the wall behind (only where it stands on the floor does the ring touch its plane).
+The tolerance follows the sensor: `tolerance + depth_noise * z^2` at depth z (a structured-light camera's
+disparity steps grow as z^2: ~z^2 / 350 m on a Kinect, so 1.5 steps at the default).
+Both tests need enough depth: with fewer than `min_points` points in the mask or the ring the candidate is
+kept (no evidence is no reason to drop an object).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from loss_slam_cli.segment.instances import erode
+from loss_slam_cli.segment.resample import resize_nearest
+from loss_slam_cli.segment.size_rules import length_scale
+
+_PAPER_IMAGE = (480, 640)  # the frame size the ring width is pixels of
+
+
+@dataclass(frozen=True)
+class SurfaceRules:
+    tolerance: float = 0.02  # m, at z = 0
+    depth_noise: float = 0.0045  # 1/m: tolerance + depth_noise * z^2
+    min_planar: float = 0.85  # share of the mask's points on its plane
+    min_continued: float = 0.6  # share of the ring's points on that plane
+    ring_px: float = 8.0  # px at 640 x 480
+    min_points: int = 30
+
+
+@dataclass(frozen=True)
+class SurfaceFit:
+    """What the rule measured on one candidate (NaN where there was too little depth)."""
+
+    planar: float  # share of the mask's points within the tolerance of its plane
+    continued: float  # share of the ring's points within the tolerance of that plane
+    behind: float  # share of the ring's points more than the tolerance behind the plane (farther from the camera)
+    points: int
+    ring_points: int
+
+
+def surface_rules(preset: str) -> SurfaceRules | None:
+    """The rules a segment preset drops room surfaces with (None: it keeps them, as the authors' code does)."""
+    return None if preset == "authors" else SurfaceRules()
+
+
+def _points(depth: np.ndarray, K_depth: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """(n, 3) camera-frame points of the valid depth where `region` is set."""
+    ys, xs = np.nonzero(region & np.isfinite(depth) & (depth > 0))
+    z = depth[ys, xs].astype(np.float64)
+    x = (xs - K_depth[0, 2]) / K_depth[0, 0] * z
+    y = (ys - K_depth[1, 2]) / K_depth[1, 1] * z
+    return np.stack([x, y, z], axis=1)
+
+
+def _plane(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane (unit normal n, offset d with n . p = d) through `points`."""
+    centre = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
+    n = vt[-1]
+    return n, float(n @ centre)
+
+
+def depth_intrinsics(K: np.ndarray, image_shape: tuple[int, int], depth_shape: tuple[int, int]) -> np.ndarray:
+    """K of the colour image (image_shape) rescaled to a depth image of the same field of view."""
+    sy, sx = depth_shape[0] / image_shape[0], depth_shape[1] / image_shape[1]
+    Kd = np.asarray(K, dtype=np.float64).copy()
+    Kd[0, 0] *= sx
+    Kd[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+    Kd[1, 1] *= sy
+    Kd[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+    return Kd
+
+
+def fit_surface(mask: np.ndarray, depth: np.ndarray, K: np.ndarray, image_shape: tuple[int, int],
+                erosion_kernel: int, rules: SurfaceRules) -> SurfaceFit:
+    """Planarity of a candidate's points and how far its plane goes on around it. mask: bool at any
+    resolution with the image's field of view; K: the colour image's (image_shape) intrinsics."""
+    import cv2
+
+    depth = np.asarray(depth)
+    dshape = depth.shape[:2]
+    at_depth = resize_nearest(mask, dshape)
+    kernel = max(int(round(erosion_kernel * dshape[0] / mask.shape[0])), 1)
+    core = erode(at_depth, kernel)
+    if not core.any():
+        core = at_depth
+    width = max(int(round(rules.ring_px * length_scale(dshape, _PAPER_IMAGE))), 1)
+    grown = cv2.dilate(at_depth.astype(np.uint8), np.ones((2 * width + 1, 2 * width + 1), np.uint8)).astype(bool)
+    ring = grown & ~at_depth
+    Kd = depth_intrinsics(K, image_shape, dshape)
+    inside, around = _points(depth, Kd, core), _points(depth, Kd, ring)
+    if len(inside) < max(rules.min_points, 3) or len(around) < rules.min_points:
+        return SurfaceFit(float("nan"), float("nan"), float("nan"), len(inside), len(around))
+    n, d = _plane(inside)
+    tol_in = rules.tolerance + rules.depth_noise * inside[:, 2] ** 2
+    on = np.abs(inside @ n - d) <= tol_in
+    if on.sum() >= 3:
+        n, d = _plane(inside[on])
+        on = np.abs(inside @ n - d) <= tol_in
+    if d > 0:  # the normal points to the camera's side (n . 0 - d > 0), so n . p - d < 0 is behind the plane
+        n, d = -n, -d
+    signed = around @ n - d
+    tol_out = rules.tolerance + rules.depth_noise * around[:, 2] ** 2
+    return SurfaceFit(
+        planar=float(on.mean()),
+        continued=float((np.abs(signed) <= tol_out).mean()),
+        behind=float((signed < -tol_out).mean()),
+        points=len(inside),
+        ring_points=len(around),
+    )
+
+
+def is_room_surface(fit: SurfaceFit, rules: SurfaceRules) -> bool:
+    """A flat candidate whose plane goes on past its outline (False when depth was too sparse to say)."""
+    if not np.isfinite(fit.planar) or not np.isfinite(fit.continued):
+        return False
+    return fit.planar >= rules.min_planar and fit.continued >= rules.min_continued

@@ -1,0 +1,116 @@
+"""Room surfaces are not objects (segment/surface_rules.py): a salient patch of a photographed floor or
+wall is dropped, an object standing on that floor is kept, on the sim's rendered RGB-D (Kinect-like depth)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import loss_slam_cli.sim.render as sim
+from loss_slam_cli.config import SegmentConfig
+from loss_slam_cli.segment.open_set import segment_frame
+from loss_slam_cli.segment.oracle_features import oracle_features
+from loss_slam_cli.segment.presets import apply_preset
+from loss_slam_cli.segment.resample import resize_nearest
+from loss_slam_cli.segment.surface_rules import SurfaceRules, fit_surface, is_room_surface, surface_rules
+from loss_slam_cli.sim.path import loop_trajectory
+from loss_slam_cli.sim.world import make_world
+
+WIDTH, HEIGHT = 320, 240
+FLOOR, WEST, EAST = 4, 0, 1  # sim/render.py room faces
+PATCH = 990  # the id given to the salient room patch
+
+
+def _patch(face_mask: np.ndarray, size: int, clear: int = 0) -> np.ndarray:
+    """A size x size square of the face, away from the border (and `clear` px from anything else), the one
+    nearest the image's centre."""
+    import cv2
+
+    if clear:
+        face_mask = cv2.erode(face_mask.astype(np.uint8), np.ones((2 * clear + 1, 2 * clear + 1), np.uint8)) > 0
+    h, w = face_mask.shape
+    best = None
+    for y in range(8, h - size - 8, 4):
+        for x in range(8, w - size - 8, 4):
+            if face_mask[y:y + size, x:x + size].all():
+                score = abs(x + size / 2 - w / 2) + 0.5 * abs(y + size / 2 - h / 2)
+                if best is None or score < best[0]:
+                    best = (score, y, x)
+    assert best is not None, "no free square of room surface in this view"
+    out = np.zeros_like(face_mask)
+    out[best[1]:best[1] + size, best[2]:best[2] + size] = True
+    return out
+
+
+@pytest.fixture(scope="module")
+def view():
+    """World 7 with photographed room surfaces, a view with objects standing on the floor."""
+    world = make_world(7, room_texture="photo")
+    K = sim.default_intrinsics(WIDTH, HEIGHT)
+    pose = loop_trajectory(20, loops=1).poses()[4]
+    rgb, depth, ids = sim.render(world, pose, K, WIDTH, HEIGHT, np.random.default_rng(4))
+    face = sim.cast(world, pose, K, WIDTH, HEIGHT).face
+    room = ids == 0
+    return rgb, depth, ids.astype(np.int64), face, room, K
+
+
+def test_floor_and_wall_patches_are_room_surface_objects_are_not(view):
+    rgb, depth, ids, face, room, K = view
+    rules = SurfaceRules()
+    floor = _patch(room & (face == FLOOR), 44)
+    fit = fit_surface(floor, depth, K, ids.shape, 5, rules)
+    assert fit.planar >= 0.95 and fit.continued >= 0.8, fit
+    assert is_room_surface(fit, rules)
+    walls = room & ((face == WEST) | (face == EAST) | (face == 2) | (face == 3))
+    wall = _patch(walls, 36)
+    fit = fit_surface(wall, depth, K, ids.shape, 5, rules)
+    assert is_room_surface(fit, rules), fit
+    objects = [int(g) for g in np.unique(ids) if g > 0 and (ids == g).sum() >= 400]
+    assert len(objects) >= 2
+    for g in objects:
+        fit = fit_surface(ids == g, depth, K, ids.shape, 5, rules)
+        assert not is_room_surface(fit, rules), (g, fit)
+        assert fit.behind > 0.3, (g, fit)  # it stands out: the ring around it is farther away
+
+
+def test_a_salient_floor_patch_is_no_detection_the_object_on_that_floor_is(view, monkeypatch):
+    """The same frame and features through segment_frame: with the `paper` preset the floor patch (made
+    salient, as a textured floor can be) is dropped and counted, and everything else is found as without
+    the rule (switched off here): the rule is what drops the patch, and it drops nothing else."""
+    import loss_slam_cli.segment.open_set as open_set
+
+    rgb, depth, ids, face, room, K = view
+    floor = _patch(room & (face == FLOOR), 40, clear=16)  # GrabCut may grow a patch over a salient object it touches
+    regions = np.where(floor, PATCH, ids)
+    features = oracle_features(regions, load_shape=(350, 467), seed=3)
+    cfg = apply_preset(SegmentConfig())
+
+    def found():
+        dets, debug = segment_frame(rgb, depth, K, features, cfg)
+        masks = [resize_nearest(i.mask, ids.shape) for i, ok in zip(debug.instances, debug.lifted) if ok]
+        assert len(masks) == len(dets)
+        return sorted(int(np.bincount(regions[m].ravel()).argmax()) for m in masks), debug
+
+    with_rule, debug = found()
+    assert PATCH not in with_rule and debug.dropped_surface == 1
+    assert debug.summary()["dropped_surface"] == 1
+    assert [g for g in with_rule if g > 0]  # an object on that floor is found
+    monkeypatch.setattr(open_set, "surface_rules", lambda preset: None)
+    without, debug = found()
+    assert debug.dropped_surface == 0 and sorted(with_rule + [PATCH]) == without
+
+
+def test_sparse_depth_keeps_the_candidate(view):
+    """No depth evidence is no reason to drop an object: a patch whose depth is nearly all holes stays."""
+    rgb, depth, ids, face, room, K = view
+    rules = SurfaceRules()
+    floor = _patch(room & (face == FLOOR), 44)
+    holes = depth.copy()
+    holes[resize_nearest(floor, depth.shape)] = np.nan
+    fit = fit_surface(floor, holes, K, ids.shape, 5, rules)
+    assert fit.points < rules.min_points and not is_room_surface(fit, rules)
+
+
+def test_presets_name_the_rule():
+    assert surface_rules("authors") is None
+    assert surface_rules("paper") == surface_rules("fast") == SurfaceRules()
