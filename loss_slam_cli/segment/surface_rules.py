@@ -1,20 +1,23 @@
 """Room surfaces are not objects: a candidate whose 3-D points are a piece of the floor or a wall is dropped.
 
 A textured floor, wall or rug (brick, gravel, a carpet) can be salient and of one colour over a patch of
-an object's size, so k-means, the saliency vote and GrabCut turn it into an instance; every size, border
-and depth rule lets it through. Its geometry does not: the patch is flat and its surface goes on past
-the mask's outline, while an object stands out in depth from what is around it. From the frame's depth
-(at the depth image's resolution, the mask resampled there) a candidate is room surface when
-1. its points (the mask eroded by the kernel, valid depth) lie on one plane: a least-squares plane, then
-   refitted on its inliers, holds at least `min_planar` of them within the depth tolerance, and
+an object's size, so k-means, the saliency vote and GrabCut turn it into an instance, and the size, border
+and depth rules all let it through. Its geometry does not: the patch is flat, its surface goes on past the
+mask's outline, and nothing lies behind it (seen from inside a room, its floor and walls are the farthest
+things there are). An object, or a part of one, stands out: somewhere along its outline the depth steps
+back to the floor or the wall behind it. From the frame's depth (at the depth image's resolution, the mask
+resampled there) a candidate is room surface when
+1. its points (the mask eroded by the kernel, valid depth) lie on one plane: a least-squares plane, refitted
+   on its inliers, holds at least `min_planar` of them within the depth tolerance;
 2. that plane goes on outside the mask: of the valid depth in a ring `ring_px` wide around the mask (pixels
-   of a 640 x 480 image, scaled with the image), at least `min_continued` lies on the plane within the
-   tolerance. An object's own flat face fails this: past its outline the depth steps back to the
-   floor or the wall behind (only where it stands on the floor does the ring touch its plane).
+   of a 640 x 480 image, scaled with the image), at least `min_continued` lies on the plane; and
+3. at most `max_behind` of the ring lies behind the plane (farther from the camera by more than the
+   tolerance): an object's own flat face, or a flat part of it, passes 1. and often 2. (the ring runs over
+   the rest of the object, or the floor where it stands), never 3.
 The tolerance follows the sensor: `tolerance + depth_noise * z^2` at depth z (a structured-light camera's
-disparity steps grow as z^2: ~z^2 / 350 m on a Kinect, so 1.5 steps at the default).
-Both tests need enough depth: with fewer than `min_points` points in the mask or the ring the candidate is
-kept (no evidence is no reason to drop an object).
+noise and disparity steps grow as z^2: 3-5 sigma of the sim's Kinect model at 1-5 m).
+With fewer than `min_points` points in the mask or in the ring the candidate is kept: no evidence is no
+reason to drop an object. Thresholds measured on sim worlds 4411-4413 (docs/segment.md).
 """
 
 from __future__ import annotations
@@ -35,7 +38,8 @@ class SurfaceRules:
     tolerance: float = 0.02  # m, at z = 0
     depth_noise: float = 0.0045  # 1/m: tolerance + depth_noise * z^2
     min_planar: float = 0.85  # share of the mask's points on its plane
-    min_continued: float = 0.6  # share of the ring's points on that plane
+    min_continued: float = 0.3  # share of the ring's points on that plane
+    max_behind: float = 0.02  # share of the ring's points behind it
     ring_px: float = 8.0  # px at 640 x 480
     min_points: int = 30
 
@@ -124,7 +128,9 @@ def fit_surface(mask: np.ndarray, depth: np.ndarray, K: np.ndarray, image_shape:
 
 
 def is_room_surface(fit: SurfaceFit, rules: SurfaceRules) -> bool:
-    """A flat candidate whose plane goes on past its outline (False when depth was too sparse to say)."""
-    if not np.isfinite(fit.planar) or not np.isfinite(fit.continued):
+    """A flat candidate whose plane goes on past its outline with nothing behind it (False when the depth
+    was too sparse to say)."""
+    if not np.isfinite(fit.planar):
         return False
-    return fit.planar >= rules.min_planar and fit.continued >= rules.min_continued
+    return fit.planar >= rules.min_planar and fit.continued >= rules.min_continued and fit.behind <= rules.max_behind
+
