@@ -114,3 +114,28 @@ def test_sparse_depth_keeps_the_candidate(view):
 def test_presets_name_the_rule():
     assert surface_rules("authors") is None
     assert surface_rules("paper") == surface_rules("fast") == SurfaceRules()
+
+
+def test_the_segment_stage_counts_room_surfaces_and_caches_under_the_rule(view, tmp_path):
+    """Through segment_run (run folder, per-frame cache, detections.jsonl): the floor patch is no detection
+    and the report counts it; the cache key holds the rule, so a cached frame is reused as it is."""
+    from types import SimpleNamespace
+
+    from segment_helpers import MemorySequence, write_store
+
+    from loss_slam_cli.detections import read_detections
+    from loss_slam_cli.segment.run import segment_run
+
+    rgb, depth, ids, face, room, K = view
+    floor = _patch(room & (face == FLOOR), 40, clear=16)
+    frame = SimpleNamespace(rgb=rgb, depth=depth, K=K, ids=np.where(floor, PATCH, ids))
+    write_store(tmp_path / "run", [frame], load_shape=(350, 467))
+    report = segment_run(tmp_path / "run", "memory", None, SegmentConfig(), progress=False,
+                         sequence=MemorySequence([frame]))
+    assert report.dropped_surface == 1 and report.computed == 1
+    patch_px = [d for d in read_detections(report.path).frames[0].objects
+                if floor[int(round(d.pixel[1])), int(round(d.pixel[0]))]]
+    assert read_detections(report.path).frames[0].objects and not patch_px
+    again = segment_run(tmp_path / "run", "memory", None, SegmentConfig(), progress=False,
+                        sequence=MemorySequence([frame]))
+    assert again.reused == 1 and again.dropped_surface == 1  # the cached frame's summary keeps its count

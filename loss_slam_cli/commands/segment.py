@@ -155,6 +155,7 @@ def register(app: typer.Typer) -> None:
         dropped = f"{report.dropped_no_depth} without valid depth"
         if report.mode == "open-set":
             dropped += f", {report.dropped_small} below {cfg.min_area} px, {report.dropped_border} on the border"
+            dropped += f", {report.dropped_surface} floor or wall"
         table.add_row("dropped", dropped)
         if report.seconds:
             table.add_row("time", f"{report.median_seconds:.3f} s/frame (median of the computed frames)")

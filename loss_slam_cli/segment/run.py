@@ -87,6 +87,7 @@ class SegmentReport:
     dropped_no_depth: int = 0
     dropped_small: int = 0
     dropped_border: int = 0
+    dropped_surface: int = 0  # pieces of floor or wall (segment/surface_rules.py)
     seconds: list[float] = field(default_factory=list)  # wall time of each computed frame
 
     @property
@@ -226,6 +227,7 @@ def _segment_frames(
                 report.seconds.append(float(summary["seconds"]))
             report.dropped_small += int(summary.get("dropped_small", 0))
             report.dropped_border += int(summary.get("dropped_border", 0))
+            report.dropped_surface += int(summary.get("dropped_surface", 0))
             if finish is not None:
                 fd = finish(fd)
             results[index] = fd
