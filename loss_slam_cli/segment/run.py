@@ -38,6 +38,7 @@ from loss_slam_cli.segment.ground_truth import find_ground_truth, ground_truth_i
 from loss_slam_cli.segment.object_parts import join_parts, part_rules
 from loss_slam_cli.segment.presets import apply_preset, region_rules
 from loss_slam_cli.segment.resample import resize_nearest
+from loss_slam_cli.segment.surface_rules import surface_rules
 
 if TYPE_CHECKING:
     from loss_slam_cli.segment.closed_set import ExternalDetections
@@ -86,6 +87,7 @@ class SegmentReport:
     dropped_no_depth: int = 0
     dropped_small: int = 0
     dropped_border: int = 0
+    dropped_surface: int = 0  # pieces of floor or wall (segment/surface_rules.py)
     seconds: list[float] = field(default_factory=list)  # wall time of each computed frame
 
     @property
@@ -225,6 +227,7 @@ def _segment_frames(
                 report.seconds.append(float(summary["seconds"]))
             report.dropped_small += int(summary.get("dropped_small", 0))
             report.dropped_border += int(summary.get("dropped_border", 0))
+            report.dropped_surface += int(summary.get("dropped_surface", 0))
             if finish is not None:
                 fd = finish(fd)
             results[index] = fd
@@ -276,6 +279,8 @@ def _open_set(
     params = {k: getattr(cfg, k) for k in _OPEN_SET_KEYS}
     params["preset"] = cfg.preset  # a preset also sets rules that are not options (segment/presets.py)
     params["region_rules"] = dataclasses.asdict(region_rules(cfg.preset))  # so a change of them recomputes
+    surface = surface_rules(cfg.preset)
+    params["surface_rules"] = None if surface is None else dataclasses.asdict(surface)
     if cfg.device != "cpu":  # a GPU k-means' centroids differ from faiss' in the last digits
         params["device"] = cfg.device
     truth = find_ground_truth(dataset_id["path"])
