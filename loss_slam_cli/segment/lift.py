@@ -8,18 +8,32 @@ vote; a mask too thin to survive erosion is used whole), resampled to the depth 
 depth_spread is the median absolute deviation around it (unscaled, metres). The bearing is the unit ray
 through the centroid pixel in the camera optical frame (x right, y down, z forward), and since depth is
 measured along z, range = depth / bearing_z and point = bearing * range (so point_z = depth).
+
+That point lies on the object's visible surface, in front of its centre by about half its depth: an object
+seen from two sides gives two points up to its diameter apart. `object_centre` moves a detection along
+its ray by CENTRE_FACTOR times the object's half-width at that depth (bbox width / 2 * depth / fx), the
+object's half-depth as its observed extent gives it (footprints about as deep as wide); the factor is the
+median-depth offset of a sphere, 1/sqrt(2) of its radius (a standing cylinder 0.87, a box face-on 1).
+Segment applies it after the parts of one object are joined (segment/object_parts.py), on the joined box.
+Measured on dev sim worlds 4401, 4402 (bench/front_end_map.py): the median |point - object centre| falls
+from 0.18 m to 0.07 m; the spread of one object's points about their mean grows a little (range 1 -> 3 cm
+robust std) where every view sees the same side.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from loss_slam_cli.detections import Detection
+from loss_slam_cli.detections import Detection, FrameDetections
 from loss_slam_cli.segment.instances import erode
 from loss_slam_cli.segment.resample import nearest_index
+
+CENTRE_FACTOR = 1.0 / math.sqrt(2.0)  # half-depths past the median visible depth (a sphere's)
 
 
 @dataclass
@@ -120,3 +134,20 @@ def lift_mask(
         depth=z,
         depth_spread=spread,
     )
+
+
+def object_centre(det: Detection, fx: float, factor: float = CENTRE_FACTOR) -> Detection:
+    """The detection with its point moved from the visible surface along its ray by `factor` half-widths
+    (box width / 2 * point depth / fx, metres): an estimate of the object's centre (module docstring)."""
+    if factor == 0:
+        return det
+    half_width = 0.5 * (det.bbox[2] - det.bbox[0]) * float(det.point[2]) / fx
+    rng = float(det.range) + factor * half_width
+    bearing = np.asarray(det.bearing, dtype=np.float64)
+    return dataclasses.replace(det, range=rng, point=bearing * rng)
+
+
+def frame_centres(frame: FrameDetections, fx: float, factor: float = CENTRE_FACTOR) -> FrameDetections:
+    """Every detection of the frame moved to its object's estimated centre (`object_centre`)."""
+    objects = [object_centre(d, fx, factor) for d in frame.objects]
+    return FrameDetections(frame.frame_index, frame.timestamp, objects, frame.image_size, frame.dropped_no_depth)

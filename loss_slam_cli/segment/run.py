@@ -35,6 +35,7 @@ from loss_slam_cli.input_files import sha256_file
 from loss_slam_cli.progress import StageProgress
 from loss_slam_cli.frame import Frame
 from loss_slam_cli.segment.ground_truth import find_ground_truth, ground_truth_id
+from loss_slam_cli.segment.lift import frame_centres
 from loss_slam_cli.segment.object_parts import join_parts, part_rules
 from loss_slam_cli.segment.presets import apply_preset, region_rules
 from loss_slam_cli.segment.resample import resize_nearest
@@ -221,6 +222,7 @@ def _segment_frames(
             else:
                 fd, summary = compute(index)
                 cache.save(index, key, fd, summary)
+                fd = _as_cached(fd)
                 report.computed += 1
                 report.seconds.append(float(summary["seconds"]))
             report.dropped_small += int(summary.get("dropped_small", 0))
@@ -236,6 +238,13 @@ def _segment_frames(
     report.objects = sum(len(f.objects) for f in frames)
     report.dropped_no_depth = sum(f.dropped_no_depth for f in frames)
     return frames
+
+
+def _as_cached(fd: FrameDetections) -> FrameDetections:
+    """The frame as a rerun reads it back from the cache (numbers rounded as stored), so that `finish` gives a
+    resumed run the same bytes as a fresh one."""
+    objects = [Detection.from_json(d.to_json()) for d in fd.objects]
+    return FrameDetections(fd.frame_index, fd.timestamp, objects, fd.image_size, fd.dropped_no_depth)
 
 
 def _frame(sequence: FrameSource, index: int) -> Frame:
@@ -311,9 +320,8 @@ def _open_set(
         return fd, {**debug.summary(), "seconds": round(seconds, 6)}
 
     cache = _FrameCache(run_dir / "segments" / "open-set")
-    parts = part_rules(cfg.preset)
     frames = _segment_frames(report, indices, "segment", progress, cache, key_of, outputs_of, compute, hooks,
-                             finish=None if parts is None else lambda fd: join_parts(fd, parts)[0])
+                             finish=_object_detections(cfg.preset, sequence, indices[0]))
     latent_dim = next((len(o.latent) for f in frames for o in f.objects), 0)
     if latent_dim == 0:
         latent_dim = int(store.read(frames[0].frame_index if frames else indices[0]).descriptors.shape[-1])
@@ -323,6 +331,24 @@ def _open_set(
         loss_slam_version=__version__,
     )
     return report
+
+
+def _object_detections(preset: str, sequence: FrameSource, first: int) -> Callable[[FrameDetections], FrameDetections] | None:
+    """A frame's final detections from its cached ones: the parts of one object joined, then each point moved
+    from the visible surface to its object's estimated centre (segment/lift.py). The `authors` preset does
+    neither. Both are cheap and need no mask, so the per-frame cache stays valid."""
+    parts = part_rules(preset)
+    if parts is None:
+        return None
+    focal: list[float] = []
+
+    def finish(fd: FrameDetections) -> FrameDetections:
+        if not focal:  # the colour camera's fx, from the dataset (one frame read only if it names no K)
+            K = getattr(sequence, "K", None)
+            focal.append(float((K if K is not None else _frame(sequence, first).K)[0, 0]))
+        return frame_centres(join_parts(fd, parts)[0], focal[0])
+
+    return finish
 
 
 def _attach_ground_truth(dets: list[Detection], debug: Any, truth: np.ndarray | None) -> None:
