@@ -137,31 +137,70 @@ def detection_quality(world: Path, frames: list[FrameDetections]) -> dict[str, A
 
 
 def point_errors(world: Path, frames: list[FrameDetections], fx: float) -> dict[str, Any]:
-    objects = {o["id"]: np.asarray(o["center"]) for o in json.loads((world / "objects.json").read_text())["objects"]}
+    """|detection point - object centre| and its parts: along the ray to the centre (signed: < 0 in front of
+    it) and across it; by object size (bounding radius tertiles); the view directions one object is seen from
+    (horizontal angle span) and the spread of its detections' world points about their mean (what a landmark
+    cannot absorb: a constant offset moves the landmark, a viewpoint-dependent one pulls the poses)."""
+    doc = json.loads((world / "objects.json").read_text())["objects"]
+    objects = {o["id"]: np.asarray(o["center"]) for o in doc}
+    radius = {o["id"]: float(np.linalg.norm(o["size"])) / 2 for o in doc}
     gt = read_tum(world / "groundtruth.txt")
     index = {round(t, 6): k for k, t in enumerate(gt.timestamps)}
     poses = gt.poses()
-    err3, bearing_px, range_err, ranges = [], [], [], []
+    err3, bearing_px, range_err, ranges, along, across, sizes = [], [], [], [], [], [], []
+    world_points: dict[int, list[np.ndarray]] = {}
+    views: dict[int, list[float]] = {}
     for f in frames:
         T = poses[index[round(f.timestamp, 6)]]
         for d in f.objects:
             if d.gt_object_id is None:
                 continue
             c_cam = T[:3, :3].T @ (objects[d.gt_object_id] - T[:3, 3])
-            err3.append(float(np.linalg.norm(d.point - c_cam)))
+            e = np.asarray(d.point) - c_cam
+            u = c_cam / np.linalg.norm(c_cam)
+            err3.append(float(np.linalg.norm(e)))
+            along.append(float(e @ u))
+            across.append(float(np.linalg.norm(e - (e @ u) * u)))
+            sizes.append(radius[d.gt_object_id])
             cos = float(np.clip(d.bearing @ c_cam / np.linalg.norm(c_cam), -1.0, 1.0))
             bearing_px.append(float(np.arccos(cos)) * fx)
             range_err.append(float(d.range - np.linalg.norm(c_cam)))
             ranges.append(float(np.linalg.norm(c_cam)))
+            world_points.setdefault(d.gt_object_id, []).append(T[:3, :3] @ np.asarray(d.point) + T[:3, 3])
+            to_cam = T[:2, 3] - objects[d.gt_object_id][:2]
+            views.setdefault(d.gt_object_id, []).append(float(np.degrees(np.arctan2(to_cam[1], to_cam[0]))))
     e = np.asarray(range_err)
+    med = lambda x: float(np.median(x)) if len(x) else None  # noqa: E731
+    spread = [float(np.linalg.norm(p - np.mean(ps, axis=0))) for ps in world_points.values() for p in ps]
+    by_size = {}
+    if sizes:
+        edges = np.quantile(sizes, [0, 1 / 3, 2 / 3, 1])
+        for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+            sel = [i for i, r in enumerate(sizes) if lo <= r <= hi]
+            by_size[f"tertile_{k + 1}"] = {"bounding_radius_m": [round(float(lo), 3), round(float(hi), 3)],
+                                           "median_3d_error_m": med([err3[i] for i in sel]),
+                                           "along_ray_median_m": med([along[i] for i in sel])}
     return {
-        "median_3d_error_m": float(np.median(err3)) if err3 else None,
+        "median_3d_error_m": med(err3),
         "p90_3d_error_m": float(np.percentile(err3, 90)) if err3 else None,
+        "along_ray_median_m": med(along),
+        "across_ray_median_m": med(across),
+        "by_object_size": by_size,
+        "view_span_deg_median": med([_span(v) for v in views.values()]),
+        "spread_about_object_mean_median_m": med(spread),
+        "spread_about_object_mean_p90_m": float(np.percentile(spread, 90)) if spread else None,
         "bearing_rms_px": float(np.sqrt(np.mean(np.square(bearing_px)))) if bearing_px else None,
-        "range_error_median_m": float(np.median(e)) if len(e) else None,
+        "range_error_median_m": med(e),
         "range_error_robust_std_m": float(1.4826 * np.median(np.abs(e - np.median(e)))) if len(e) else None,
         "samples": {"bearing_px": bearing_px, "range_error_m": range_err, "range_m": ranges},
     }
+
+
+def _span(angles_deg: list[float]) -> float:
+    """The smallest arc (degrees) that holds every direction."""
+    a = np.sort(np.mod(angles_deg, 360.0))
+    gaps = np.diff(np.append(a, a[0] + 360.0))
+    return float(360.0 - gaps.max())
 
 
 def world_K(world: Path) -> np.ndarray:
