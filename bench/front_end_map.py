@@ -235,6 +235,10 @@ def back_end(world: Path, detections: DetectionsFile, frames: list[FrameDetectio
                 row["per_keyframe_cpu_last_over_first"] = float(cpu[-n:].mean() / cpu[:n].mean())
                 mid = len(cpu) // 2 - n // 2  # the middle 10 %: the map is built, the laps go on
                 row["per_keyframe_cpu_last_over_middle"] = float(cpu[-n:].mean() / cpu[mid:mid + n].mean())
+                row["per_keyframe_cpu_ms"] = {"first_10pc": round(1e3 * float(cpu[:n].mean()), 3),
+                                              "middle_10pc": round(1e3 * float(cpu[mid:mid + n].mean()), 3),
+                                              "last_10pc": round(1e3 * float(cpu[-n:].mean()), 3)}
+                row["stage_seconds"] = {k: round(v, 4) for k, v in result.stage_seconds.items()}
         runs.append(row)
     return {"per_odometry_seed": runs, **_medians(runs)}
 

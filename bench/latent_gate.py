@@ -14,8 +14,9 @@ uses; the front end at its defaults; each detection labelled with its ground-tru
   the lower of the threshold at FMR 0.05 and the one that keeps 90 % of re-observations: a latent false match
   still has to pass the Mahalanobis gate, a missed re-observation always makes a new landmark;
 - point noise about each object's mean detected point (what a landmark converges to): bearing deviation
-  (rad; per axis, from the median of the Rayleigh-distributed angle) and range deviation (m: robust std per
-  range quartile, fitted as a + b r^2).
+  (rad; per axis, the Rayleigh sigma whose 95 % quantile is the angles' 95 % quantile) and range deviation
+  (m: per range quartile the normal sigma whose central 95 % holds 95 % of the deviations, fitted as
+  a + b r^2). 95 %, not the median: the deviations have heavy tails (partial masks, parts of objects).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.stats import norm
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -44,6 +46,9 @@ CALIBRATION_SEEDS = (4101, 4102)
 FALSE_MATCH_RATES = (0.01, 0.05, 0.1)
 FALSE_MATCH_RATE, MISS_RATE = 0.05, 0.1  # the stated rule: alpha = min(threshold at FMR, threshold at miss rate)
 SEARCH_RADIUS = SlamConfig().search_radius
+# point noise: the normal that covers this share of the deviations (not the robust core's: partial masks and
+# parts give heavy tails, and a sigma fitted to the core made EM worse on dev worlds 4401-4402, docs/slam.md)
+COVERED = 0.95
 QUANTILES = (0.01, 0.05, 0.1, 0.25, 0.5, 0.75, 0.9, 0.95, 0.99)
 
 
@@ -100,15 +105,16 @@ def point_noise(dets: list[dict[str, Any]]) -> dict[str, float]:
         ranges.append(float(np.linalg.norm(p)))
     a, b = _range_model(np.asarray(ranges), np.asarray(dr))
     return {
-        "bearing_sigma_rad": round(float(np.median(angles) / np.sqrt(2 * np.log(2))), 5),
+        "bearing_sigma_rad": round(float(np.quantile(angles, COVERED) / np.sqrt(-2 * np.log(1 - COVERED))), 5),
         "range_sigma_m": round(a, 4),
         "range_sigma_quadratic": round(b, 5),
         "detections": len(dets),
     }
 
 
-def _robust_std(x: np.ndarray) -> float:
-    return float(1.4826 * np.median(np.abs(x - np.median(x))))
+def _covering_std(x: np.ndarray) -> float:
+    """The std of the normal whose central COVERED interval holds that share of x about its median."""
+    return float(np.quantile(np.abs(x - np.median(x)), COVERED) / norm.ppf(0.5 + COVERED / 2))
 
 
 def _range_model(ranges: np.ndarray, errors: np.ndarray, bins: int = 4) -> tuple[float, float]:
@@ -119,12 +125,12 @@ def _range_model(ranges: np.ndarray, errors: np.ndarray, bins: int = 4) -> tuple
         sel = (ranges >= lo) & (ranges <= hi)
         if sel.sum() >= 10:
             r2.append(float(np.median(ranges[sel]) ** 2))
-            sd.append(_robust_std(errors[sel]))
+            sd.append(_covering_std(errors[sel]))
     if len(r2) >= 2:
         b, a = np.polyfit(r2, sd, 1)
         if b >= 0 and a >= 0:
             return float(a), float(b)
-    return _robust_std(errors), 0.0
+    return _covering_std(errors), 0.0
 
 
 def gate_statistics(c: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -163,8 +169,8 @@ def main(argv: list[str] | None = None) -> None:
         dets_all: list[dict[str, Any]] = []
         cos_all: dict[str, list[float]] = {"same_object": [], "other_looking": [], "other_looking_nearby": [], "look_alikes": []}
         for seed in args.seeds:
-            world = make_world(args.work, seed)
-            path, _ = front_end(args.work, world, seed, encoder)
+            world = make_world(args.work, str(seed))
+            path, _ = front_end(args.work, world, encoder)
             detections = read_detections(path)
             dets = _collect(world, label_detections(world, detections), seed)
             dets_all.extend(dets)
