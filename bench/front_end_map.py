@@ -18,7 +18,8 @@ centroid in the sim's instance mask (None when the centroid is on the room, or t
   spurious landmarks, merges;
 - APE (unaligned translation RMSE) of EM and of EM geometric-only against noisy-gt odometry x3
   (odometry seeds 1-3, medians), and the per-keyframe CPU time of the last 10 % over the first 10 % (the
-  first keyframes have no map yet) and over the middle 10 %;
+  first keyframes have no map yet) and over the middle 10 %, and a least-squares fit of it to
+  base + a * detections + b * keyframe index (b: the growth at a fixed number of detections);
 each with the [slam] defaults and with the back end as it was before issue 15 (BEFORE).
 Worlds 4301-4302 are used by no test, default or training run, nor by an earlier bench (bench/latent_gate.py
 calibrates on 4101-4102; 4201-4202 were this bench's worlds before the part joining of segment/object_parts.py,
@@ -239,8 +240,22 @@ def back_end(world: Path, detections: DetectionsFile, frames: list[FrameDetectio
                                               "middle_10pc": round(1e3 * float(cpu[mid:mid + n].mean()), 3),
                                               "last_10pc": round(1e3 * float(cpu[-n:].mean()), 3)}
                 row["stage_seconds"] = {k: round(v, 4) for k, v in result.stage_seconds.items()}
+                per_frame = {f.frame_index: len(f.objects) for f in frames}
+                row["per_keyframe_cpu_fit"] = _cpu_fit(cpu, [per_frame[i] for i in result.keyframe_frame_indices])
         runs.append(row)
     return {"per_odometry_seed": runs, **_medians(runs)}
+
+
+def _cpu_fit(cpu: np.ndarray, detections: list[int]) -> dict[str, float]:
+    """Least squares CPU ms = base + a * detections + b * keyframe index: the growth with time at a fixed
+    number of detections (the last 10 % / first 10 % ratio also moves with how many detections those hold)."""
+    n = len(cpu)
+    A = np.column_stack([np.ones(n), detections, np.arange(n)])
+    base, per_detection, per_keyframe = np.linalg.lstsq(A, 1e3 * np.asarray(cpu), rcond=None)[0]
+    share = lambda sl: float(np.mean(detections[sl]))  # noqa: E731
+    return {"ms_base": round(float(base), 3), "ms_per_detection": round(float(per_detection), 3),
+            "ms_per_100_keyframes": round(100 * float(per_keyframe), 3),
+            "detections_first_10pc": share(slice(0, max(1, n // 10))), "detections_last_10pc": share(slice(n - max(1, n // 10), n))}
 
 
 def _medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -258,6 +273,8 @@ def _medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "map_landmarks": med(lambda r: r["map"]["map_landmarks"]),
         "per_keyframe_cpu_last_over_first": med(lambda r: r["per_keyframe_cpu_last_over_first"]),
         "per_keyframe_cpu_last_over_middle": med(lambda r: r["per_keyframe_cpu_last_over_middle"]),
+        "per_keyframe_cpu_ms_per_100_keyframes": med(lambda r: r["per_keyframe_cpu_fit"]["ms_per_100_keyframes"]),
+        "per_keyframe_cpu_ms_per_detection": med(lambda r: r["per_keyframe_cpu_fit"]["ms_per_detection"]),
     }
 
 
