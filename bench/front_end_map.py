@@ -296,6 +296,27 @@ def _medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def _summary(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per encoder, medians over its worlds."""
+    summary: dict[str, Any] = {}
+    for encoder in {r["encoder"] for r in results}:
+        mine = [r for r in results if r["encoder"] == encoder]
+        median = lambda rows, k: float(np.median([r[k] for r in rows]))  # noqa: E731
+        keys = [k for k, v in mine[0]["slam"].items() if isinstance(v, float)]
+        summary[encoder] = {
+            "worlds": [r["world"] for r in mine],
+            "detection_precision": median([r["detection"] for r in mine], "precision"),
+            "detection_recall": median([r["detection"] for r in mine], "recall"),
+            "median_3d_error_m": median([r["points"] for r in mine], "median_3d_error_m"),
+            "defaults": {k: median([r["slam"] for r in mine], k) for k in keys},
+            "before_issue_15": {k: median([r["slam_before_issue_15"] for r in mine], k) for k in keys},
+        }
+        if all("slam_surface_points" in r for r in mine):
+            summary[encoder]["median_3d_error_m_surface_points"] = median([r["points_surface"] for r in mine], "median_3d_error_m")
+            summary[encoder]["surface_points"] = {k: median([r["slam_surface_points"] for r in mine], k) for k in keys}
+    return summary
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", nargs="+", default=list(BENCH_SEEDS), help="world seeds, N or N:photo")
@@ -305,7 +326,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--skip-missing", action="store_true",
                     help="skip a world and encoder whose front end has not made detections yet (listed as skipped)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "front_end_map.json")
+    ap.add_argument("--merge", type=Path, nargs="+", metavar="JSON",
+                    help="write one document from these outputs of earlier runs (e.g. one world each, run side by side)")
     args = ap.parse_args(argv)
+    if args.merge:
+        return _merge(args.merge, args.out)
     overrides = {k: json.loads(v) if v[:1].isdigit() or v in ("true", "false") else v for k, v in (s.split("=", 1) for s in args.set)}
     from machine_info import machine_info
 
@@ -340,22 +365,7 @@ def main(argv: list[str] | None = None) -> None:
                   f"mapped {s['objects_mapped_fraction']:.2f}, dup/obj {s['duplicate_landmarks_per_object']:.2f}, "
                   f"spurious {s['spurious_fraction']:.2f}, APE odo {s['odometry_ape_m']:.3f} EM {s['em_ape_m']:.3f} "
                   f"geo {s['em_geometric_only_ape_m']:.3f}", flush=True)
-    summary = {}
-    for encoder in {r["encoder"] for r in results}:
-        mine = [r for r in results if r["encoder"] == encoder]
-        median = lambda rows, k: float(np.median([r[k] for r in rows]))  # noqa: E731
-        keys = [k for k, v in mine[0]["slam"].items() if isinstance(v, float)]
-        summary[encoder] = {
-            "worlds": [r["world"] for r in mine],
-            "detection_precision": median([r["detection"] for r in mine], "precision"),
-            "detection_recall": median([r["detection"] for r in mine], "recall"),
-            "median_3d_error_m": median([r["points"] for r in mine], "median_3d_error_m"),
-            "defaults": {k: median([r["slam"] for r in mine], k) for k in keys},
-            "before_issue_15": {k: median([r["slam_before_issue_15"] for r in mine], k) for k in keys},
-        }
-        if all("slam_surface_points" in r for r in mine):
-            summary[encoder]["median_3d_error_m_surface_points"] = median([r["points_surface"] for r in mine], "median_3d_error_m")
-            summary[encoder]["surface_points"] = {k: median([r["slam_surface_points"] for r in mine], k) for k in keys}
+    summary = _summary(results)
     doc = {
         "bench": "front_end_map", "date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine_info(),
         "settings": {"world": WORLD, "seeds": args.seeds, "odometry": "noisy-gt x3, seeds " + ", ".join(map(str, ODOMETRY_SEEDS)),
@@ -365,6 +375,17 @@ def main(argv: list[str] | None = None) -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.out, json.dumps(doc, indent=1) + "\n")
     print(json.dumps(summary, indent=1))
+
+
+def _merge(paths: list[Path], out: Path) -> None:
+    docs = [json.loads(p.read_text()) for p in paths]
+    results = [r for d in docs for r in d["results"]]
+    settings = dict(docs[0]["settings"], seeds=[r for d in docs for r in d["settings"]["seeds"]],
+                    merged_from=[{"seeds": d["settings"]["seeds"], "date": d["date"], "machine": d["machine"]} for d in docs])
+    doc = {"bench": "front_end_map", "date": max(d["date"] for d in docs), "machine": docs[0]["machine"], "settings": settings,
+           "summary": _summary(results), "skipped": [x for d in docs for x in d["skipped"]], "results": results}
+    write_text_atomic(out, json.dumps(doc, indent=1) + "\n")
+    print(json.dumps(doc["summary"], indent=1))
 
 
 if __name__ == "__main__":
