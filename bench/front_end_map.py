@@ -21,8 +21,8 @@ centroid in the sim's instance mask (None when the centroid is on the room, or t
   first keyframes have no map yet) and over the middle 10 %, and a least-squares fit of it to
   base + a * detections + b * keyframe index (b: the growth at a fixed number of detections);
 each with the [slam] defaults and with the back end as it was before issue 15 (BEFORE), and with the
-defaults on the same detections with their points left on the visible surface (before segment/lift.py's
-object_centre; from the run's segment cache, parts joined).
+defaults on the same detections with their points moved to the objects' estimated centres ([segment]
+centre_points, segment/lift.py object_centre; from the run's segment cache, parts joined).
 Worlds 4301-4302 are used by no test, default or training run, nor by an earlier bench (bench/latent_gate.py
 calibrates on 4101-4102; 4201-4202 were this bench's worlds before the part joining of segment/object_parts.py,
 and the worlds it was developed on). A seed "N:photo" makes world N with photographed room surfaces.
@@ -50,6 +50,7 @@ sys.path.insert(0, str(ROOT))
 from loss_slam_cli.atomic import write_text_atomic  # noqa: E402
 from loss_slam_cli.config import SlamConfig  # noqa: E402
 from loss_slam_cli.detections import Detection, DetectionsFile, FrameDetections, read_detections  # noqa: E402
+from loss_slam_cli.segment.lift import frame_centres  # noqa: E402
 from loss_slam_cli.segment.object_parts import PartRules, join_parts  # noqa: E402
 from loss_slam_cli.pipeline.accuracy import ape_rmse  # noqa: E402
 from loss_slam_cli.pipeline.backend_loop import run_backend  # noqa: E402
@@ -128,8 +129,8 @@ def label_detections(world: Path, detections: DetectionsFile) -> list[FrameDetec
 
 
 def surface_frames(run: Path, detections: DetectionsFile) -> list[FrameDetections] | None:
-    """The run's detections with each point on the visible surface, as segment made them before
-    segment/lift.py's object_centre: its per-frame cache, parts joined (None without the cache)."""
+    """The run's detections with each point on the visible surface (segment's default, [segment]
+    centre_points off): its per-frame cache, parts joined (None without the cache)."""
     cache = run / "segments" / "open-set"
     out = []
     for f in detections.frames:
@@ -311,9 +312,9 @@ def _summary(results: list[dict[str, Any]]) -> dict[str, Any]:
             "defaults": {k: median([r["slam"] for r in mine], k) for k in keys},
             "before_issue_15": {k: median([r["slam_before_issue_15"] for r in mine], k) for k in keys},
         }
-        if all("slam_surface_points" in r for r in mine):
-            summary[encoder]["median_3d_error_m_surface_points"] = median([r["points_surface"] for r in mine], "median_3d_error_m")
-            summary[encoder]["surface_points"] = {k: median([r["slam_surface_points"] for r in mine], k) for k in keys}
+        if all("slam_centre_points" in r for r in mine):
+            summary[encoder]["median_3d_error_m_centre_points"] = median([r["points_centre"] for r in mine], "median_3d_error_m")
+            summary[encoder]["centre_points"] = {k: median([r["slam_centre_points"] for r in mine], k) for k in keys}
     return summary
 
 
@@ -354,10 +355,11 @@ def main(argv: list[str] | None = None) -> None:
                 "slam_before_issue_15": back_end(world, detections, frames, {**overrides, **BEFORE}),
             }
             surface = surface_frames(path.parent, detections)
-            if surface is not None:  # the same detections with their points on the visible surface (no centring)
-                labelled = label_detections(world, DetectionsFile(detections.header, surface))
-                entry["points_surface"] = {k: v for k, v in point_errors(world, labelled, fx).items() if k != "samples"}
-                entry["slam_surface_points"] = back_end(world, detections, labelled, overrides)
+            if surface is not None:  # the same detections with [segment] centre_points (segment/lift.py)
+                centred = [frame_centres(f, fx) for f in surface]
+                labelled = label_detections(world, DetectionsFile(detections.header, centred))
+                entry["points_centre"] = {k: v for k, v in point_errors(world, labelled, fx).items() if k != "samples"}
+                entry["slam_centre_points"] = back_end(world, detections, labelled, overrides)
             results.append(entry)
             s = entry["slam"]
             print(f"{world.name} {encoder}: det P/R {entry['detection']['precision']:.2f}/{entry['detection']['recall']:.2f} "

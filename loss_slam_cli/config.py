@@ -85,6 +85,9 @@ class SegmentConfig:
     min_area: int = 1000  # pixels at load size
     drop_border: bool = True
     save_masks: bool = False  # RUN/masks/frame_XXXXXX.png: uint16 instance ids (0 = none) at image size
+    # paper / fast: move each point from the visible surface to the object's estimated centre (segment/lift.py);
+    # off by default: on the benchmark worlds it made EM's APE worse (docs/segment.md)
+    centre_points: bool = False
     external_detections: str = ""  # closed-set baseline: an external detector's JSON/JSONL file (docs/segment.md)
     num_classes: int = 0  # closed-set: one-hot size; 0 = from the file (num_classes, else max class_id + 1)
     min_score: float = 0.0  # closed-set: ignore detections scored below this

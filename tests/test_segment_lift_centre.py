@@ -81,3 +81,28 @@ def test_object_centre_moves_along_the_ray_only() -> None:
     frame = frame_centres(FrameDetections(3, 1.5, [det, det], (W, H), 1), F)
     assert [o.range for o in frame.objects] == [moved.range] * 2
     assert (frame.frame_index, frame.timestamp, frame.image_size, frame.dropped_no_depth) == (3, 1.5, (W, H), 1)
+
+
+def test_segment_moves_points_only_with_centre_points(tmp_path) -> None:
+    """[segment] centre_points: the same cached segmentation, the points moved by object_centre; off: surface."""
+    from segment_helpers import MemorySequence, paint_frame, write_store
+
+    from loss_slam_cli.config import SegmentConfig
+    from loss_slam_cli.detections import read_detections
+    from loss_slam_cli.segment.run import segment_run
+
+    frames = [paint_frame(seed=40 + i) for i in range(2)]
+    run = tmp_path / "run"
+    write_store(run, frames)
+    plain = read_detections(segment_run(run, "memory", None, SegmentConfig(preset="fast"), progress=False,
+                                        sequence=MemorySequence(frames)).path)
+    moved = segment_run(run, "memory", None, SegmentConfig(preset="fast", centre_points=True), progress=False,
+                        sequence=MemorySequence(frames))
+    assert moved.reused == 2 and moved.computed == 0  # no new segmentation
+    centred = read_detections(moved.path)
+    fx = float(frames[0].K[0, 0])
+    pairs = [(a, b) for fa, fb in zip(plain.frames, centred.frames) for a, b in zip(fa.objects, fb.objects)]
+    assert pairs
+    for a, b in pairs:
+        assert b.range == pytest.approx(object_centre(a, fx).range, abs=2e-6) and b.range > a.range
+        assert np.allclose(a.bearing, b.bearing, atol=1e-8) and a.bbox == b.bbox

@@ -12,7 +12,6 @@ from segment_helpers import MemorySequence, paint_frame, write_store
 
 from loss_slam_cli.config import SegmentConfig
 from loss_slam_cli.detections import read_detections
-from loss_slam_cli.segment.lift import CENTRE_FACTOR
 from loss_slam_cli.feature_store import FeatureStore
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.frame import Frame
@@ -158,12 +157,8 @@ def test_segment_command_on_a_tum_folder(tmp_path, frames):
     out = read_detections(run / "detections.jsonl")
     assert [len(f.objects) for f in out.frames] == [3, 3]
     assert out.header["dataset"]["format"] == "tum"
-    fx = float(frames[0].K[0, 0])
-    for det in out.frames[0].objects:  # TUM depth is millimetre-quantised: still on the surface, the point
-        # then moved along its ray by CENTRE_FACTOR half-widths to the object's estimated centre
-        surface_z = det.point[2] / (1 + CENTRE_FACTOR * 0.5 * (det.bbox[2] - det.bbox[0]) * det.bearing[2] / fx)
-        assert min(abs(surface_z - z) for z in (1.2, 1.5, 1.8)) < 0.005
-        assert det.point[2] > surface_z + 0.01
+    for det in out.frames[0].objects:  # TUM depth is millimetre-quantised: still on the surface
+        assert min(abs(det.point[2] - z) for z in (1.2, 1.5, 1.8)) < 0.005
     assert (tmp_path / "ov" / "frame_000001.png").is_file()
 
     r = cli("segment", str(run), str(dataset), "--preset", "fast", "--no-progress")

@@ -196,9 +196,9 @@ CLASSIC_GATE_STATISTICS: dict[str, Any] = {
         "re_observation_cosine": {"q05": 0.674, "q10": 0.720, "q25": 0.831, "q50": 0.916, "q90": 0.983},
         "other_looking_neighbour_cosine": {"q10": 0.160, "q50": 0.666, "q75": 0.855, "q90": 0.956, "q95": 0.976},
     },
-    # re-measured on 4101 with segment's points at the objects' estimated centres (segment/lift.py), the
-    # normal covering 95 % of the deviations (161 detections of today's front end)
-    "point_noise": {"bearing_sigma_rad": 0.02365, "range_sigma_m": 0.0709, "range_sigma_quadratic": 0.0},
+    # re-measured on 4101 (161 detections of the current front end, surface points: [segment] centre_points
+    # off), the normal covering 95 % of the deviations (bench/latent_gate.py)
+    "point_noise": {"bearing_sigma_rad": 0.02349, "range_sigma_m": 0.0382, "range_sigma_quadratic": 0.0},
 }
 
 def build_classic(cfg: Any) -> ClassicEncoder:

@@ -14,10 +14,10 @@ seen from two sides gives two points up to its diameter apart. `object_centre` m
 its ray by CENTRE_FACTOR times the object's half-width at that depth (bbox width / 2 * depth / fx), the
 object's half-depth as its observed extent gives it (footprints about as deep as wide); the factor is the
 median-depth offset of a sphere, 1/sqrt(2) of its radius (a standing cylinder 0.87, a box face-on 1).
-Segment applies it after the parts of one object are joined (segment/object_parts.py), on the joined box.
-Measured on dev sim worlds 4401, 4402 (bench/front_end_map.py): the median |point - object centre| falls
-from 0.18 m to 0.07 m; the spread of one object's points about their mean grows a little (range 1 -> 3 cm
-robust std) where every view sees the same side.
+Segment applies it with [segment] centre_points, after the parts of one object are joined
+(segment/object_parts.py), on the joined box. Off by default: where every view sees the same side of an
+object the surface offset is absorbed by the landmark, and the box width's noise made EM worse on the
+benchmark worlds (docs/segment.md, "The object's centre").
 """
 
 from __future__ import annotations

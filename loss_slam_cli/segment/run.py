@@ -321,7 +321,7 @@ def _open_set(
 
     cache = _FrameCache(run_dir / "segments" / "open-set")
     frames = _segment_frames(report, indices, "segment", progress, cache, key_of, outputs_of, compute, hooks,
-                             finish=_object_detections(cfg.preset, sequence, indices[0]))
+                             finish=_object_detections(cfg.preset, cfg.centre_points, sequence, indices[0]))
     latent_dim = next((len(o.latent) for f in frames for o in f.objects), 0)
     if latent_dim == 0:
         latent_dim = int(store.read(frames[0].frame_index if frames else indices[0]).descriptors.shape[-1])
@@ -333,13 +333,18 @@ def _open_set(
     return report
 
 
-def _object_detections(preset: str, sequence: FrameSource, first: int) -> Callable[[FrameDetections], FrameDetections] | None:
-    """A frame's final detections from its cached ones: the parts of one object joined, then each point moved
-    from the visible surface to its object's estimated centre (segment/lift.py). The `authors` preset does
-    neither. Both are cheap and need no mask, so the per-frame cache stays valid."""
+def _object_detections(
+    preset: str, centre: bool, sequence: FrameSource, first: int
+) -> Callable[[FrameDetections], FrameDetections] | None:
+    """A frame's final detections from its cached ones: the parts of one object joined, then, with `centre`
+    ([segment] centre_points), each point moved from the visible surface to its object's estimated centre
+    (segment/lift.py). The `authors` preset does neither. Both are cheap and need no mask, so the per-frame
+    cache stays valid."""
     parts = part_rules(preset)
     if parts is None:
         return None
+    if not centre:
+        return lambda fd: join_parts(fd, parts)[0]
     focal: list[float] = []
 
     def finish(fd: FrameDetections) -> FrameDetections:
