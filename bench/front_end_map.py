@@ -26,6 +26,8 @@ centre_points, segment/lift.py object_centre; from the run's segment cache, part
 Worlds 4301-4302 are used by no test, default or training run, nor by an earlier bench (bench/latent_gate.py
 calibrates on 4101-4102; 4201-4202 were this bench's worlds before the part joining of segment/object_parts.py,
 and the worlds it was developed on). A seed "N:photo" makes world N with photographed room surfaces.
+bench/results/front_end_map.json also holds 4501 and 4502:photo, fresh worlds for the point noise and
+centre-point change, which was developed on 4401 and 4402:photo (4101: the point noise's calibration).
 """
 
 from __future__ import annotations
