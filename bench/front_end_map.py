@@ -18,11 +18,16 @@ centroid in the sim's instance mask (None when the centroid is on the room, or t
   spurious landmarks, merges;
 - APE (unaligned translation RMSE) of EM and of EM geometric-only against noisy-gt odometry x3
   (odometry seeds 1-3, medians), and the per-keyframe CPU time of the last 10 % over the first 10 % (the
-  first keyframes have no map yet) and over the middle 10 %;
-each with the [slam] defaults and with the back end as it was before issue 15 (BEFORE).
+  first keyframes have no map yet) and over the middle 10 %, and a least-squares fit of it to
+  base + a * detections + b * keyframe index (b: the growth at a fixed number of detections);
+each with the [slam] defaults and with the back end as it was before issue 15 (BEFORE), and with the
+defaults on the same detections with their points moved to the objects' estimated centres ([segment]
+centre_points, segment/lift.py object_centre; from the run's segment cache, parts joined).
 Worlds 4301-4302 are used by no test, default or training run, nor by an earlier bench (bench/latent_gate.py
 calibrates on 4101-4102; 4201-4202 were this bench's worlds before the part joining of segment/object_parts.py,
 and the worlds it was developed on). A seed "N:photo" makes world N with photographed room surfaces.
+bench/results/front_end_map.json also holds 4501 and 4502:photo, fresh worlds for the point noise and
+centre-point change, which was developed on 4401 and 4402:photo (4101: the point noise's calibration).
 """
 
 from __future__ import annotations
@@ -46,7 +51,9 @@ sys.path.insert(0, str(ROOT))
 
 from loss_slam_cli.atomic import write_text_atomic  # noqa: E402
 from loss_slam_cli.config import SlamConfig  # noqa: E402
-from loss_slam_cli.detections import DetectionsFile, FrameDetections, read_detections  # noqa: E402
+from loss_slam_cli.detections import Detection, DetectionsFile, FrameDetections, read_detections  # noqa: E402
+from loss_slam_cli.segment.lift import frame_centres  # noqa: E402
+from loss_slam_cli.segment.object_parts import PartRules, join_parts  # noqa: E402
 from loss_slam_cli.pipeline.accuracy import ape_rmse  # noqa: E402
 from loss_slam_cli.pipeline.backend_loop import run_backend  # noqa: E402
 from loss_slam_cli.pipeline.slam_run import focal_length, slam_params  # noqa: E402
@@ -123,6 +130,21 @@ def label_detections(world: Path, detections: DetectionsFile) -> list[FrameDetec
     return frames
 
 
+def surface_frames(run: Path, detections: DetectionsFile) -> list[FrameDetections] | None:
+    """The run's detections with each point on the visible surface (segment's default, [segment]
+    centre_points off): its per-frame cache, parts joined (None without the cache)."""
+    cache = run / "segments" / "open-set"
+    out = []
+    for f in detections.frames:
+        path = cache / f"frame_{f.frame_index:06d}.json"
+        if not path.is_file():
+            return None
+        d = json.loads(path.read_text())["frame"]
+        objs = [Detection.from_json(o) for o in d["objects"]]
+        out.append(join_parts(FrameDetections(f.frame_index, f.timestamp, objs, f.image_size, f.dropped_no_depth), PartRules())[0])
+    return out
+
+
 def detection_quality(world: Path, frames: list[FrameDetections]) -> dict[str, Any]:
     oracle = read_detections(world / "detections_oracle.jsonl")
     visible = {(round(f.timestamp, 6), d.gt_object_id) for f in oracle.frames for d in f.objects}
@@ -137,31 +159,70 @@ def detection_quality(world: Path, frames: list[FrameDetections]) -> dict[str, A
 
 
 def point_errors(world: Path, frames: list[FrameDetections], fx: float) -> dict[str, Any]:
-    objects = {o["id"]: np.asarray(o["center"]) for o in json.loads((world / "objects.json").read_text())["objects"]}
+    """|detection point - object centre| and its parts: along the ray to the centre (signed: < 0 in front of
+    it) and across it; by object size (bounding radius tertiles); the view directions one object is seen from
+    (horizontal angle span) and the spread of its detections' world points about their mean (what a landmark
+    cannot absorb: a constant offset moves the landmark, a viewpoint-dependent one pulls the poses)."""
+    doc = json.loads((world / "objects.json").read_text())["objects"]
+    objects = {o["id"]: np.asarray(o["center"]) for o in doc}
+    radius = {o["id"]: float(np.linalg.norm(o["size"])) / 2 for o in doc}
     gt = read_tum(world / "groundtruth.txt")
     index = {round(t, 6): k for k, t in enumerate(gt.timestamps)}
     poses = gt.poses()
-    err3, bearing_px, range_err, ranges = [], [], [], []
+    err3, bearing_px, range_err, ranges, along, across, sizes = [], [], [], [], [], [], []
+    world_points: dict[int, list[np.ndarray]] = {}
+    views: dict[int, list[float]] = {}
     for f in frames:
         T = poses[index[round(f.timestamp, 6)]]
         for d in f.objects:
             if d.gt_object_id is None:
                 continue
             c_cam = T[:3, :3].T @ (objects[d.gt_object_id] - T[:3, 3])
-            err3.append(float(np.linalg.norm(d.point - c_cam)))
+            e = np.asarray(d.point) - c_cam
+            u = c_cam / np.linalg.norm(c_cam)
+            err3.append(float(np.linalg.norm(e)))
+            along.append(float(e @ u))
+            across.append(float(np.linalg.norm(e - (e @ u) * u)))
+            sizes.append(radius[d.gt_object_id])
             cos = float(np.clip(d.bearing @ c_cam / np.linalg.norm(c_cam), -1.0, 1.0))
             bearing_px.append(float(np.arccos(cos)) * fx)
             range_err.append(float(d.range - np.linalg.norm(c_cam)))
             ranges.append(float(np.linalg.norm(c_cam)))
+            world_points.setdefault(d.gt_object_id, []).append(T[:3, :3] @ np.asarray(d.point) + T[:3, 3])
+            to_cam = T[:2, 3] - objects[d.gt_object_id][:2]
+            views.setdefault(d.gt_object_id, []).append(float(np.degrees(np.arctan2(to_cam[1], to_cam[0]))))
     e = np.asarray(range_err)
+    med = lambda x: float(np.median(x)) if len(x) else None  # noqa: E731
+    spread = [float(np.linalg.norm(p - np.mean(ps, axis=0))) for ps in world_points.values() for p in ps]
+    by_size = {}
+    if sizes:
+        edges = np.quantile(sizes, [0, 1 / 3, 2 / 3, 1])
+        for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+            sel = [i for i, r in enumerate(sizes) if lo <= r <= hi]
+            by_size[f"tertile_{k + 1}"] = {"bounding_radius_m": [round(float(lo), 3), round(float(hi), 3)],
+                                           "median_3d_error_m": med([err3[i] for i in sel]),
+                                           "along_ray_median_m": med([along[i] for i in sel])}
     return {
-        "median_3d_error_m": float(np.median(err3)) if err3 else None,
+        "median_3d_error_m": med(err3),
         "p90_3d_error_m": float(np.percentile(err3, 90)) if err3 else None,
+        "along_ray_median_m": med(along),
+        "across_ray_median_m": med(across),
+        "by_object_size": by_size,
+        "view_span_deg_median": med([_span(v) for v in views.values()]),
+        "spread_about_object_mean_median_m": med(spread),
+        "spread_about_object_mean_p90_m": float(np.percentile(spread, 90)) if spread else None,
         "bearing_rms_px": float(np.sqrt(np.mean(np.square(bearing_px)))) if bearing_px else None,
-        "range_error_median_m": float(np.median(e)) if len(e) else None,
+        "range_error_median_m": med(e),
         "range_error_robust_std_m": float(1.4826 * np.median(np.abs(e - np.median(e)))) if len(e) else None,
         "samples": {"bearing_px": bearing_px, "range_error_m": range_err, "range_m": ranges},
     }
+
+
+def _span(angles_deg: list[float]) -> float:
+    """The smallest arc (degrees) that holds every direction."""
+    a = np.sort(np.mod(angles_deg, 360.0))
+    gaps = np.diff(np.append(a, a[0] + 360.0))
+    return float(360.0 - gaps.max())
 
 
 def world_K(world: Path) -> np.ndarray:
@@ -196,8 +257,26 @@ def back_end(world: Path, detections: DetectionsFile, frames: list[FrameDetectio
                 row["per_keyframe_cpu_last_over_first"] = float(cpu[-n:].mean() / cpu[:n].mean())
                 mid = len(cpu) // 2 - n // 2  # the middle 10 %: the map is built, the laps go on
                 row["per_keyframe_cpu_last_over_middle"] = float(cpu[-n:].mean() / cpu[mid:mid + n].mean())
+                row["per_keyframe_cpu_ms"] = {"first_10pc": round(1e3 * float(cpu[:n].mean()), 3),
+                                              "middle_10pc": round(1e3 * float(cpu[mid:mid + n].mean()), 3),
+                                              "last_10pc": round(1e3 * float(cpu[-n:].mean()), 3)}
+                row["stage_seconds"] = {k: round(v, 4) for k, v in result.stage_seconds.items()}
+                per_frame = {f.frame_index: len(f.objects) for f in frames}
+                row["per_keyframe_cpu_fit"] = _cpu_fit(cpu, [per_frame[i] for i in result.keyframe_frame_indices])
         runs.append(row)
     return {"per_odometry_seed": runs, **_medians(runs)}
+
+
+def _cpu_fit(cpu: np.ndarray, detections: list[int]) -> dict[str, float]:
+    """Least squares CPU ms = base + a * detections + b * keyframe index: the growth with time at a fixed
+    number of detections (the last 10 % / first 10 % ratio also moves with how many detections those hold)."""
+    n = len(cpu)
+    A = np.column_stack([np.ones(n), detections, np.arange(n)])
+    base, per_detection, per_keyframe = np.linalg.lstsq(A, 1e3 * np.asarray(cpu), rcond=None)[0]
+    share = lambda sl: float(np.mean(detections[sl]))  # noqa: E731
+    return {"ms_base": round(float(base), 3), "ms_per_detection": round(float(per_detection), 3),
+            "ms_per_100_keyframes": round(100 * float(per_keyframe), 3),
+            "detections_first_10pc": share(slice(0, max(1, n // 10))), "detections_last_10pc": share(slice(n - max(1, n // 10), n))}
 
 
 def _medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -215,7 +294,30 @@ def _medians(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "map_landmarks": med(lambda r: r["map"]["map_landmarks"]),
         "per_keyframe_cpu_last_over_first": med(lambda r: r["per_keyframe_cpu_last_over_first"]),
         "per_keyframe_cpu_last_over_middle": med(lambda r: r["per_keyframe_cpu_last_over_middle"]),
+        "per_keyframe_cpu_ms_per_100_keyframes": med(lambda r: r["per_keyframe_cpu_fit"]["ms_per_100_keyframes"]),
+        "per_keyframe_cpu_ms_per_detection": med(lambda r: r["per_keyframe_cpu_fit"]["ms_per_detection"]),
     }
+
+
+def _summary(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per encoder, medians over its worlds."""
+    summary: dict[str, Any] = {}
+    for encoder in {r["encoder"] for r in results}:
+        mine = [r for r in results if r["encoder"] == encoder]
+        median = lambda rows, k: float(np.median([r[k] for r in rows]))  # noqa: E731
+        keys = [k for k, v in mine[0]["slam"].items() if isinstance(v, float)]
+        summary[encoder] = {
+            "worlds": [r["world"] for r in mine],
+            "detection_precision": median([r["detection"] for r in mine], "precision"),
+            "detection_recall": median([r["detection"] for r in mine], "recall"),
+            "median_3d_error_m": median([r["points"] for r in mine], "median_3d_error_m"),
+            "defaults": {k: median([r["slam"] for r in mine], k) for k in keys},
+            "before_issue_15": {k: median([r["slam_before_issue_15"] for r in mine], k) for k in keys},
+        }
+        if all("slam_centre_points" in r for r in mine):
+            summary[encoder]["median_3d_error_m_centre_points"] = median([r["points_centre"] for r in mine], "median_3d_error_m")
+            summary[encoder]["centre_points"] = {k: median([r["slam_centre_points"] for r in mine], k) for k in keys}
+    return summary
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -227,7 +329,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--skip-missing", action="store_true",
                     help="skip a world and encoder whose front end has not made detections yet (listed as skipped)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "front_end_map.json")
+    ap.add_argument("--merge", type=Path, nargs="+", metavar="JSON",
+                    help="write one document from these outputs of earlier runs (e.g. one world each, run side by side)")
     args = ap.parse_args(argv)
+    if args.merge:
+        return _merge(args.merge, args.out)
     overrides = {k: json.loads(v) if v[:1].isdigit() or v in ("true", "false") else v for k, v in (s.split("=", 1) for s in args.set)}
     from machine_info import machine_info
 
@@ -250,6 +356,12 @@ def main(argv: list[str] | None = None) -> None:
                 "slam": back_end(world, detections, frames, overrides),
                 "slam_before_issue_15": back_end(world, detections, frames, {**overrides, **BEFORE}),
             }
+            surface = surface_frames(path.parent, detections)
+            if surface is not None:  # the same detections with [segment] centre_points (segment/lift.py)
+                centred = [frame_centres(f, fx) for f in surface]
+                labelled = label_detections(world, DetectionsFile(detections.header, centred))
+                entry["points_centre"] = {k: v for k, v in point_errors(world, labelled, fx).items() if k != "samples"}
+                entry["slam_centre_points"] = back_end(world, detections, labelled, overrides)
             results.append(entry)
             s = entry["slam"]
             print(f"{world.name} {encoder}: det P/R {entry['detection']['precision']:.2f}/{entry['detection']['recall']:.2f} "
@@ -257,19 +369,7 @@ def main(argv: list[str] | None = None) -> None:
                   f"mapped {s['objects_mapped_fraction']:.2f}, dup/obj {s['duplicate_landmarks_per_object']:.2f}, "
                   f"spurious {s['spurious_fraction']:.2f}, APE odo {s['odometry_ape_m']:.3f} EM {s['em_ape_m']:.3f} "
                   f"geo {s['em_geometric_only_ape_m']:.3f}", flush=True)
-    summary = {}
-    for encoder in {r["encoder"] for r in results}:
-        mine = [r for r in results if r["encoder"] == encoder]
-        median = lambda rows, k: float(np.median([r[k] for r in rows]))  # noqa: E731
-        keys = [k for k, v in mine[0]["slam"].items() if isinstance(v, float)]
-        summary[encoder] = {
-            "worlds": [r["world"] for r in mine],
-            "detection_precision": median([r["detection"] for r in mine], "precision"),
-            "detection_recall": median([r["detection"] for r in mine], "recall"),
-            "median_3d_error_m": median([r["points"] for r in mine], "median_3d_error_m"),
-            "defaults": {k: median([r["slam"] for r in mine], k) for k in keys},
-            "before_issue_15": {k: median([r["slam_before_issue_15"] for r in mine], k) for k in keys},
-        }
+    summary = _summary(results)
     doc = {
         "bench": "front_end_map", "date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine_info(),
         "settings": {"world": WORLD, "seeds": args.seeds, "odometry": "noisy-gt x3, seeds " + ", ".join(map(str, ODOMETRY_SEEDS)),
@@ -279,6 +379,17 @@ def main(argv: list[str] | None = None) -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.out, json.dumps(doc, indent=1) + "\n")
     print(json.dumps(summary, indent=1))
+
+
+def _merge(paths: list[Path], out: Path) -> None:
+    docs = [json.loads(p.read_text()) for p in paths]
+    results = [r for d in docs for r in d["results"]]
+    settings = dict(docs[0]["settings"], seeds=[r for d in docs for r in d["settings"]["seeds"]],
+                    merged_from=[{"seeds": d["settings"]["seeds"], "date": d["date"], "machine": d["machine"]} for d in docs])
+    doc = {"bench": "front_end_map", "date": max(d["date"] for d in docs), "machine": docs[0]["machine"], "settings": settings,
+           "summary": _summary(results), "skipped": [x for d in docs for x in d["skipped"]], "results": results}
+    write_text_atomic(out, json.dumps(doc, indent=1) + "\n")
+    print(json.dumps(doc["summary"], indent=1))
 
 
 if __name__ == "__main__":
