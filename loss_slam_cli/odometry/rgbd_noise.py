@@ -3,11 +3,11 @@
 The VO's errors are neither independent between axes nor from step to step (docs/odometry.md, measured with
 bench/vo_em.py against the sim's ground truth):
 - between axes: a registration that tilts the camera also lifts it (pitch rx and vertical ty correlate at
-  0.92), and one that turns it slides it sideways and forwards (yaw ry against tx and tz, -0.51 and -0.56):
+  0.78), and one that turns it slides it sideways and forwards (yaw ry against tx and tz, -0.54 and -0.37):
   the point-to-plane ICP in front of a floor and far walls trades one for the other;
-- in time: the errors are slow biases; over a window of n keyframe steps their variance grows faster
-  than n (pitch and vertical about 0.85 n^2), so a model of independent steps overstates how well the VO
-  holds over the many keyframes a landmark is re-observed across.
+- in time: the errors are slow biases; over a window of 10 keyframe steps their variance is 3.4-5.9 times
+  what 10 independent steps would give (1.3-1.7 times over 2 steps), so a model of independent steps
+  overstates how well the VO holds over the many keyframes a landmark is re-observed across.
 
 So the stated covariance of a step over n frames is n * D M D: M the per-frame second moment of the
 keyframe-step error (bias included), D = diag(sqrt(BIAS_INFLATION)), the variance ratio of the error over
@@ -24,17 +24,17 @@ import numpy as np
 # by no test or default): `python bench/vo_em.py measure --seeds 5131,5132,5133,5134,5135`
 # (bench/results/vo_em_measure.json). Re-measure whenever the VO's registration changes.
 FRAME_SECOND_MOMENT = 1e-8 * np.array([  # rad^2, rad m, m^2 per frame
-    [2.28, -0.333, 0.745, 4.20, 7.90, 1.75],
-    [-0.333, 4.00, -0.526, -7.27, -2.62, -4.88],
-    [0.745, -0.526, 2.31, 2.48, 4.51, 1.36],
-    [4.20, -7.27, 2.48, 51.0, 15.3, -3.27],
-    [7.90, -2.62, 4.51, 15.3, 32.5, 10.2],
-    [1.75, -4.88, 1.36, -3.27, 10.2, 19.2],
+    [2.06, 0.182, 0.519, 0.0782, 4.75, 0.491],
+    [0.182, 1.27, -0.246, -2.29, -0.43, -1.13],
+    [0.519, -0.246, 2.14, 0.175, 0.884, 0.117],
+    [0.0782, -2.29, 0.175, 14.1, 3.6, -3],
+    [4.75, -0.43, 0.884, 3.6, 18, 3.34],
+    [0.491, -1.13, 0.117, -3, 3.34, 7.26],
 ])
 # The window: of 5 (1 s), 10 and 20 keyframe steps, and of one factor for all axes (2 to 12), the model whose EM
 # estimate was the least worse than the VO at its worst over the tuning seeds (em / vo 0.909 at most, 0.769 median).
 WINDOW = 10  # keyframe steps (2 s at 5 Hz)
-BIAS_INFLATION = np.array([8.49, 2.91, 2.98, 4.61, 8.50, 5.10])  # per axis, at WINDOW
+BIAS_INFLATION = np.array([4.21, 3.69, 3.56, 3.86, 5.91, 3.44])  # per axis, at WINDOW
 
 
 def keyframe_step_covariance(fallback_frames: list[int], frame_stamps: np.ndarray, keyframe_stamps: np.ndarray,
