@@ -35,6 +35,17 @@ def intrinsics_matrix(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=np.float64)
 
 
+def rescaled_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """K of the same camera's image resampled by sx along its columns and sy along its rows (same field of
+    view, pixel centres kept: u' = (u + 0.5) * sx - 0.5)."""
+    out = np.array(K, dtype=np.float64)
+    out[0, :2] *= sx
+    out[1, :2] *= sy
+    out[0, 2] = (out[0, 2] + 0.5) * sx - 0.5
+    out[1, 2] = (out[1, 2] + 0.5) * sy - 0.5
+    return out
+
+
 def intrinsics_from_values(values: list[float], what: str = "--intrinsics") -> np.ndarray:
     """K from a user-given [fx, fy, cx, cy] (the `--intrinsics` option or the config)."""
     if len(values) != 4:

@@ -217,10 +217,9 @@ def decimate_depth(depth: np.ndarray, factor: int) -> np.ndarray:
 
 def scaled_intrinsics(K: np.ndarray, factor: int) -> np.ndarray:
     """K of the image decimated by `factor` (pixel centres: u' = (u + 0.5) / factor - 0.5)."""
-    out = np.array(K, dtype=float)
-    out[:2, :2] /= factor
-    out[:2, 2] = (out[:2, 2] + 0.5) / factor - 0.5
-    return out
+    from loss_slam_cli.datasets.intrinsics import rescaled_intrinsics
+
+    return rescaled_intrinsics(K, 1.0 / factor, 1.0 / factor)
 
 
 def _per_level(values: np.ndarray) -> np.ndarray:

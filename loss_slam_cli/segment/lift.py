@@ -150,4 +150,4 @@ def object_centre(det: Detection, fx: float, factor: float = CENTRE_FACTOR) -> D
 def frame_centres(frame: FrameDetections, fx: float, factor: float = CENTRE_FACTOR) -> FrameDetections:
     """Every detection of the frame moved to its object's estimated centre (`object_centre`)."""
     objects = [object_centre(d, fx, factor) for d in frame.objects]
-    return FrameDetections(frame.frame_index, frame.timestamp, objects, frame.image_size, frame.dropped_no_depth)
+    return dataclasses.replace(frame, objects=objects)

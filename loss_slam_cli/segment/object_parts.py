@@ -22,7 +22,7 @@ The `authors` preset (their code exactly) does not join parts.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -81,7 +81,7 @@ def join_parts(frame: FrameDetections, rules: PartRules) -> tuple[FrameDetection
     for i in range(len(dets)):
         groups.setdefault(_find(parent, i), []).append(i)
     joined = [_join([dets[i] for i in members]) for members in sorted(groups.values())]
-    out = FrameDetections(frame.frame_index, frame.timestamp, joined, frame.image_size, frame.dropped_no_depth)
+    out = replace(frame, objects=joined)
     return out, len(dets) - len(joined)
 
 

@@ -247,7 +247,7 @@ def _as_cached(fd: FrameDetections) -> FrameDetections:
     """The frame as a rerun reads it back from the cache (numbers rounded as stored), so that `finish` gives a
     resumed run the same bytes as a fresh one."""
     objects = [Detection.from_json(d.to_json()) for d in fd.objects]
-    return FrameDetections(fd.frame_index, fd.timestamp, objects, fd.image_size, fd.dropped_no_depth)
+    return dataclasses.replace(fd, objects=objects)
 
 
 def _frame(sequence: FrameSource, index: int) -> Frame:

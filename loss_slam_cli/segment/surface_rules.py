@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from loss_slam_cli.datasets.intrinsics import rescaled_intrinsics
 from loss_slam_cli.segment.instances import erode
 from loss_slam_cli.segment.resample import resize_nearest
 from loss_slam_cli.segment.size_rules import length_scale
@@ -77,17 +78,6 @@ def _plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     return n, float(n @ centre)
 
 
-def depth_intrinsics(K: np.ndarray, image_shape: tuple[int, int], depth_shape: tuple[int, int]) -> np.ndarray:
-    """K of the colour image (image_shape) rescaled to a depth image of the same field of view."""
-    sy, sx = depth_shape[0] / image_shape[0], depth_shape[1] / image_shape[1]
-    Kd = np.asarray(K, dtype=np.float64).copy()
-    Kd[0, 0] *= sx
-    Kd[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-    Kd[1, 1] *= sy
-    Kd[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    return Kd
-
-
 def fit_surface(mask: np.ndarray, depth: np.ndarray, K: np.ndarray, image_shape: tuple[int, int],
                 erosion_kernel: int, rules: SurfaceRules) -> SurfaceFit:
     """Planarity of a candidate's points and how far its plane goes on around it. mask: bool at any
@@ -104,7 +94,7 @@ def fit_surface(mask: np.ndarray, depth: np.ndarray, K: np.ndarray, image_shape:
     width = max(int(round(rules.ring_px * length_scale(dshape, _PAPER_IMAGE))), 1)
     grown = cv2.dilate(at_depth.astype(np.uint8), np.ones((2 * width + 1, 2 * width + 1), np.uint8)).astype(bool)
     ring = grown & ~at_depth
-    Kd = depth_intrinsics(K, image_shape, dshape)
+    Kd = rescaled_intrinsics(K, dshape[1] / image_shape[1], dshape[0] / image_shape[0])  # the depth image's K
     inside, around = _points(depth, Kd, core), _points(depth, Kd, ring)
     if len(inside) < max(rules.min_points, 3) or len(around) < rules.min_points:
         return SurfaceFit(float("nan"), float("nan"), float("nan"), len(inside), len(around))
