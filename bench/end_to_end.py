@@ -9,9 +9,11 @@ empty run folder for each preset (`--preset` of `slam`: extract and segment), in
 measured in the same run and on the same load (before, between and after the presets): one bare fp32 ViT-S/8
 forward (encoder/vit.py, random weights, seed 0) at 240 x 320, stride 8, all 12 blocks, torch's threads.
 
-Per keyframe: wall and CPU (process_time, all threads) over the whole run / keyframes, and the steady state,
+Per keyframe: wall and CPU (process_time, all threads) over the whole run / keyframes; the steady state,
 (total - time to the first estimate) / (keyframes - 1), wall and CPU, which leaves out the start (imports,
-encoder build, the first frame). Under load, compare the ratios to the forward taken in the same run. The issue's goals: `fast` <= 0.5x the bare forward per keyframe (>= 5 keyframes/s where the
+encoder build, the first frame) but not the end (trajectory, map, report and map.png written once); and the
+streaming pace, (last estimate - first estimate) / (keyframes - 1): how fast estimates come while the data
+streams, what a long recording approaches. `finish_s` is the end's fixed cost (last estimate to return). Under load, compare the ratios to the forward taken in the same run. The issue's goals: `fast` <= 0.5x the bare forward per keyframe (>= 5 keyframes/s where the
 forward takes 0.4 s), `paper` >= 1 keyframe/s. `--sample` also times the README's main job (sample_data/sim_room,
 --backend em, the defaults). The machine is shared: the load average is recorded, and wall-time ratios taken
 in one run are what compares.
@@ -60,18 +62,24 @@ def bare_forward_seconds(repeats: int) -> tuple[list[float], list[float]]:
 
 
 def one_run(dataset: Path, run: Path, cfg: Config) -> dict:
-    first: list[tuple[float, float]] = []
+    marks: list[tuple[float, float]] = []  # (wall, CPU) since the start, at each keyframe's estimate
     t0, c0 = time.perf_counter(), time.process_time()
-    outcome = run_slam(dataset, run, cfg, progress=False, on_keyframe=lambda e: first.append(
-        (time.perf_counter() - t0, time.process_time() - c0)) if not first else None)
+    outcome = run_slam(dataset, run, cfg, progress=False,
+                       on_keyframe=lambda e: marks.append((time.perf_counter() - t0, time.process_time() - c0)))
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     n = len(outcome.result.trajectory.timestamps)
-    steady = (wall - first[0][0]) / max(n - 1, 1)
-    steady_cpu = (cpu - first[0][1]) / max(n - 1, 1)
-    return {"keyframes": n, "wall_s": round(wall, 2), "cpu_s": round(cpu, 2), "first_estimate_s": round(first[0][0], 2),
+    (first_wall, first_cpu), (last_wall, last_cpu) = marks[0], marks[-1]
+    steady = (wall - first_wall) / max(n - 1, 1)
+    steady_cpu = (cpu - first_cpu) / max(n - 1, 1)
+    streaming = (last_wall - first_wall) / max(n - 1, 1)
+    return {"keyframes": n, "wall_s": round(wall, 2), "cpu_s": round(cpu, 2), "first_estimate_s": round(first_wall, 2),
             "wall_per_keyframe_s": round(wall / n, 4), "cpu_per_keyframe_s": round(cpu / n, 4),
             "steady_wall_per_keyframe_s": round(steady, 4), "steady_cpu_per_keyframe_s": round(steady_cpu, 4),
             "steady_keyframes_per_s": round(1.0 / steady, 2),
+            "streaming_wall_per_keyframe_s": round(streaming, 4),
+            "streaming_cpu_per_keyframe_s": round((last_cpu - first_cpu) / max(n - 1, 1), 4),
+            "streaming_keyframes_per_s": round(1.0 / streaming, 2),
+            "finish_s": round(wall - last_wall, 2),
             "load_average_at_end": list(os.getloadavg())}
 
 
@@ -112,6 +120,7 @@ def main(argv: list[str] | None = None) -> None:
             r["steady_per_keyframe_over_bare_forward"] = round(r["steady_wall_per_keyframe_s"] / forward["wall_s_median"], 3)
             r["per_keyframe_over_bare_forward"] = round(r["wall_per_keyframe_s"] / forward["wall_s_median"], 3)
             r["steady_cpu_per_keyframe_over_bare_forward_cpu"] = round(r["steady_cpu_per_keyframe_s"] / forward["cpu_s_median"], 3)
+            r["streaming_per_keyframe_over_bare_forward"] = round(r["streaming_wall_per_keyframe_s"] / forward["wall_s_median"], 3)
     info["load_average_at_end"] = list(os.getloadavg())
     doc = {
         "benchmark": "end_to_end",
