@@ -10,8 +10,8 @@ from slam_helpers import corridor, obj, run
 from loss_slam_cli.errors import UsageError
 from loss_slam_cli.keyframe_odometry import KeyframeOdometry
 from loss_slam_cli.pipeline.accuracy import ape_rmse
+from loss_slam_cli.pipeline.backend_loop import odometry_noise
 from loss_slam_cli.slam.backend import OdometryNoise
-from loss_slam_cli.slam.noise_model import odometry_covariance_model
 from loss_slam_cli.transforms import invert
 
 SD = np.array([0.0004, 0.0006, 0.0003, 0.004, 0.003, 0.002])  # rad, m per keyframe step
@@ -31,13 +31,28 @@ def test_the_step_model_is_the_covariance_times_the_keyframe_periods():
     assert np.allclose(diagonal.sigmas(), [0.001] * 3 + [0.01] * 3) and np.allclose(cov, np.diag(diagonal.sigmas() ** 2))
 
 
-def test_a_covariance_that_is_not_positive_definite_is_a_one_line_error():
+def test_a_covariance_that_is_not_positive_definite_is_a_one_line_error_naming_the_source():
     bad = COVARIANCE.copy()
     bad[0, 4] = bad[4, 0] = 2 * SD[0] * SD[4]  # correlation 2
-    with pytest.raises(UsageError, match="positive definite 6x6"):
-        odometry_covariance_model(bad)
-    with pytest.raises(UsageError):
-        odometry_covariance_model(np.eye(3))
+    with pytest.raises(UsageError, match="odometry covariance of odometry rgbd: must be a symmetric positive definite 6x6") as err:
+        odometry_noise(KeyframeOdometry(np.array([0.0, 0.2]), np.stack([np.eye(4)] * 2), np.ones(2, bool), 0.001, 0.01,
+                                        "rgbd", covariance=bad))
+    assert "\n" not in str(err.value)
+    with pytest.raises(UsageError, match="of my VO"):
+        OdometryNoise(0.001, 0.01, 0.2, np.eye(3), source="my VO")
+
+
+def test_the_covariance_is_checked_once_not_on_every_keyframe(monkeypatch):
+    """The check runs where the covariance enters (OdometryNoise); the per-keyframe step model reuses its model."""
+    import loss_slam_cli.slam.backend as backend
+
+    checks = []
+    real = backend.checked_odometry_covariance
+    monkeypatch.setattr(backend, "checked_odometry_covariance", lambda C, source: checks.append(source) or real(C, source))
+    noise = OdometryNoise(0.001, 0.01, 0.2, COVARIANCE)
+    models = [noise.step_model(0.2 * (1 + k % 2)) for k in range(50)]
+    assert len(checks) == 1
+    assert models[0][0] is models[2][0] and np.allclose(models[1][1], 2 * COVARIANCE)
 
 
 def _correlated_odometry(gt, seed: int) -> np.ndarray:

@@ -22,7 +22,8 @@ def odometry_noise(odometry: KeyframeOdometry) -> OdometryNoise:
     """The source's per-keyframe sigmas (or covariance); the nominal keyframe period is the median step of the valid stamps."""
     valid = odometry.timestamps[odometry.valid]
     period = float(np.median(np.diff(valid))) if len(valid) > 1 else 1.0
-    return OdometryNoise(odometry.sigma_rotation, odometry.sigma_translation, period, odometry.covariance)
+    return OdometryNoise(odometry.sigma_rotation, odometry.sigma_translation, period, odometry.covariance,
+                         source=f"odometry {odometry.label}")
 
 
 def run_backend(

@@ -48,7 +48,9 @@ from loss_slam_cli.slam.factors import MixtureComponents, bearing_range_factor, 
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key, pose_key
 from loss_slam_cli.slam.landmark_map import CONFIRMED, DISCARDED, MERGED, TENTATIVE, LandmarkMap
 from loss_slam_cli.slam.merging import MergeCounts, MergeParams, merge_candidates, survivor
-from loss_slam_cli.slam.noise_model import MeasurementNoise, odometry_covariance_model, odometry_model, prior_model
+from loss_slam_cli.slam.noise_model import (
+    MeasurementNoise, checked_odometry_covariance, odometry_covariance_model, odometry_model, prior_model,
+)
 from loss_slam_cli.trajectory import Trajectory
 
 BACKENDS = ("ml", "mm", "em")
@@ -91,18 +93,30 @@ class OdometryNoise:
     """Odometry noise of one nominal keyframe step; a gap of n periods gets n times its covariance.
 
     Diagonal from the two sigmas, unless `covariance` (6x6, gtsam's Pose3 tangent order rx, ry, rz, tx, ty,
-    tz) states the cross-axis terms a source knows of (the built-in VO's, docs/odometry.md)."""
+    tz) states the cross-axis terms a source knows of (the built-in VO's, docs/odometry.md). The covariance is
+    checked once, here (a bad one is a one-line error naming `source`); each gap's model is made once."""
 
     sigma_rotation: float  # rad
     sigma_translation: float  # m
     keyframe_period: float = 0.2  # s, the nominal time between keyframes (5 Hz)
     covariance: np.ndarray | None = None
+    source: str = "the odometry"  # how errors name where the covariance came from
+    _models: dict[int, tuple[gtsam.noiseModel.Base, np.ndarray]] = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.covariance is not None:
+            object.__setattr__(self, "covariance", checked_odometry_covariance(self.covariance, self.source))
 
     def step_model(self, dt: float) -> tuple[gtsam.noiseModel.Base, np.ndarray]:
         """The noise model of a step of dt seconds and its 6x6 covariance."""
         steps = max(1, round(dt / self.keyframe_period)) if self.keyframe_period > 0 else 1
+        if steps not in self._models:
+            self._models[steps] = self._model(steps)
+        return self._models[steps]
+
+    def _model(self, steps: int) -> tuple[gtsam.noiseModel.Base, np.ndarray]:
         if self.covariance is not None:
-            covariance = np.asarray(self.covariance, dtype=float) * steps
+            covariance = self.covariance * steps
             return odometry_covariance_model(covariance), covariance
         sigmas = np.repeat([self.sigma_rotation, self.sigma_translation], 3) * math.sqrt(steps)
         return odometry_model(sigmas[0], sigmas[3]), np.diag(sigmas**2)

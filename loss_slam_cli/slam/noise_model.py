@@ -110,12 +110,17 @@ def odometry_model(sigma_rotation: float, sigma_translation: float) -> gtsam.noi
     return gtsam.noiseModel.Diagonal.Sigmas(np.array([s_r, s_r, s_r, s_t, s_t, s_t]))
 
 
-def odometry_covariance_model(covariance: np.ndarray) -> gtsam.noiseModel.Gaussian:
-    """Noise of one odometry step with cross-axis terms: a 6x6 covariance in the tangent order above."""
+def checked_odometry_covariance(covariance: np.ndarray, source: str) -> np.ndarray:
+    """The 6x6 covariance of one odometry step (tangent order above), checked once, where it enters the back end."""
     C = np.asarray(covariance, dtype=float)
     if C.shape != (6, 6) or not np.all(np.isfinite(C)) or not np.allclose(C, C.T) or np.linalg.eigvalsh(C).min() <= 0:
-        raise UsageError(f"odometry covariance must be a symmetric positive definite 6x6 matrix, got {C.tolist()}")
-    return gtsam.noiseModel.Gaussian.Covariance(C)
+        raise UsageError(f"odometry covariance of {source}: must be a symmetric positive definite 6x6 matrix, got {C.tolist()}")
+    return C
+
+
+def odometry_covariance_model(covariance: np.ndarray) -> gtsam.noiseModel.Gaussian:
+    """Noise of one odometry step with cross-axis terms, from a covariance checked by `checked_odometry_covariance`."""
+    return gtsam.noiseModel.Gaussian.Covariance(np.asarray(covariance, dtype=float))
 
 
 def prior_model(sigma: float) -> gtsam.noiseModel.Diagonal:
