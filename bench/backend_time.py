@@ -58,7 +58,6 @@ MULTIPLIER = 3.0
 VARIANTS = {
     "default": ({}, {}),
     "no_factor_cache": ({}, {"cacheLinearizedFactors": False}),
-    "reuse_factor_slots": ({}, {"findUnusedFactorSlots": True}),
     "relinearize_skip_10": ({"relinearize_skip": 10}, {}),
 }
 
@@ -167,6 +166,7 @@ def run(frames, gt, K, cfg: SlamConfig, seed: int, isam_variant: dict) -> dict:
         "cpu_parts_ms": {k: thirds(np.asarray(v)) for k, v in parts.items()},
         "reeliminated_variables": thirds(np.asarray(reeliminated, dtype=float), scale=1.0),
         "observations_of_observed_landmarks": thirds(np.asarray(degree, dtype=float), scale=1.0),
+        "isam2_us_per_observation_of_observed_landmarks": isam2_fit(parts, degree),
         "landmarks_on_map_at": {"first_10pc_end": landmarks[len(cpu) // 10 - 1], "middle": landmarks[len(cpu) // 2],
                                  "end": landmarks[-1]},
         "map_landmarks": len(result.landmarks),
@@ -180,6 +180,13 @@ def run(frames, gt, K, cfg: SlamConfig, seed: int, isam_variant: dict) -> dict:
         "map_sha1": hashlib.sha1(np.concatenate([lm.position for lm in result.landmarks] or [np.zeros(0)]).tobytes()).hexdigest()[:16],
         "cpu_ms_per_keyframe": [round(1e3 * float(c), 3) for c in cpu],
     }
+
+
+def isam2_fit(parts: dict[str, list[float]], degree: list[int]) -> float:
+    """Least squares iSAM2 CPU (update + back-substitution) = a + b * observations of the landmarks seen; b in us."""
+    y = 1e6 * (np.asarray(parts["isam2_update"]) + np.asarray(parts["first_estimate"]))
+    A = np.column_stack([np.ones(len(y)), degree])
+    return round(float(np.linalg.lstsq(A, y, rcond=None)[0][1]), 3)
 
 
 def windows(x: np.ndarray) -> tuple[slice, slice, slice]:
@@ -214,6 +221,28 @@ def summary(cpu: np.ndarray, detections: list[int]) -> dict[str, float]:
     }
 
 
+def medians(runs: dict[str, dict]) -> dict[str, dict]:
+    """Per detections setting and variant: medians over the repeats, and whether every repeat gave the same result."""
+    groups: dict[str, list[dict]] = {}
+    for name, r in runs.items():
+        groups.setdefault(name.rsplit("/", 1)[0], []).append(r)
+    med = lambda rs, f: round(float(np.median([f(r) for r in rs])), 3)  # noqa: E731
+    return {
+        g: {
+            "median_ms": med(rs, lambda r: r["cpu"]["median_ms"]),
+            "first_middle_last_10pc_ms": [med(rs, lambda r, k=k: r["cpu"][k]) for k in ("first_10pc_ms", "middle_10pc_ms", "last_10pc_ms")],
+            "last_over_middle": med(rs, lambda r: r["cpu"]["last_over_middle"]),
+            "ms_per_100_keyframes": med(rs, lambda r: r["cpu"]["ms_per_100_keyframes"]),
+            "ms_per_100_keyframes_second_half": med(rs, lambda r: r["cpu"]["ms_per_100_keyframes_second_half"]),
+            "parts_last_over_middle": {p: med(rs, lambda r, p=p: r["cpu_parts_ms"][p]["last_over_middle"]) for p in rs[0]["cpu_parts_ms"]},
+            "ape_unaligned_m": rs[0]["ape_unaligned_m"], "da_precision": rs[0]["da_precision"], "da_recall": rs[0]["da_recall"],
+            "trajectory_sha1": rs[0]["trajectory_sha1"],
+            "repeats_identical": len({r["trajectory_sha1"] + r["map_sha1"] for r in rs}) == 1,
+        }
+        for g, rs in groups.items()
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
@@ -222,6 +251,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=8151)
     ap.add_argument("--spurious", type=int, nargs="*", default=[0, 2], help="spurious detections per keyframe, one run each")
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--set", nargs="*", default=[], help="[slam] overrides KEY=VALUE for every run (e.g. relinearize_skip=10)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args()
@@ -235,14 +265,15 @@ def main() -> None:
     runs: dict[str, dict] = {}
     for spurious in args.spurious:
         frames, gt, K = world_inputs(args.seed, args.keyframes, args.laps, spurious)
-        for variant in args.variants:
-            overrides, isam = VARIANTS[variant]
-            name = f"oracle+{spurious}_spurious/{variant}"
-            runs[name] = run(frames, gt, K, dataclasses.replace(cfg, **overrides), args.seed, isam)
-            c = runs[name]["cpu"]
-            print(f"{name}: median {c['median_ms']} ms, last/middle {c['last_over_middle']}, "
-                  f"{c['ms_per_100_keyframes']} ms/100 kf (2nd half {c['ms_per_100_keyframes_second_half']}), "
-                  f"APE {runs[name]['ape_unaligned_m']:.5f}, {runs[name]['trajectory_sha1']}", flush=True)
+        for rep in range(args.repeats):  # interleaved, so that a change of load hits every variant alike
+            for variant in args.variants:
+                overrides, isam = VARIANTS[variant]
+                name = f"oracle+{spurious}_spurious/{variant}/run{rep + 1}"
+                runs[name] = run(frames, gt, K, dataclasses.replace(cfg, **overrides), args.seed, isam)
+                c = runs[name]["cpu"]
+                print(f"{name}: median {c['median_ms']} ms, last/middle {c['last_over_middle']}, "
+                      f"{c['ms_per_100_keyframes']} ms/100 kf (2nd half {c['ms_per_100_keyframes_second_half']}), "
+                      f"APE {runs[name]['ape_unaligned_m']:.5f}, {runs[name]['trajectory_sha1']}", flush=True)
     info["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     out = {
         "benchmark": "back end per-keyframe CPU time over a long run (issue 15)",
@@ -250,6 +281,7 @@ def main() -> None:
         "world": {"seed": args.seed, "objects": 20, "keyframes": args.keyframes, "laps": args.laps, "rate_hz": 5.0,
                   "image": [WIDTH, HEIGHT], "odometry": f"noisy-gt x{MULTIPLIER}", "backend": cfg.backend},
         "slam_overrides": args.set,
+        "summary": medians(runs),
         "runs": runs,
     }
     write_text_atomic(args.out, json.dumps(out, indent=1) + "\n")
