@@ -41,7 +41,9 @@ from loss_slam_cli.detections import Detection, FrameDetections  # noqa: E402
 from loss_slam_cli.odometry.keyframes import OdometrySpec, keyframe_odometry  # noqa: E402
 from loss_slam_cli.pipeline.accuracy import ape_rmse  # noqa: E402
 from loss_slam_cli.pipeline.backend_loop import odometry_noise  # noqa: E402
-from loss_slam_cli.pipeline.slam_run import slam_params  # noqa: E402
+from loss_slam_cli.detections import read_detections  # noqa: E402
+from loss_slam_cli.pipeline.slam_run import focal_from_header, slam_params  # noqa: E402
+from loss_slam_cli.trajectory import Trajectory, read_tum  # noqa: E402
 from loss_slam_cli.sim.generate import robot_trajectory  # noqa: E402
 from loss_slam_cli.sim.oracle import DEFAULT_LATENT_DIM, oracle_detections  # noqa: E402
 from loss_slam_cli.sim.render import default_intrinsics  # noqa: E402
@@ -126,16 +128,33 @@ class TimedGraph(IncrementalGraph):
         return out
 
 
-def run(frames, gt, K, cfg: SlamConfig, seed: int, isam_variant: dict) -> dict:
+def tiled_front_end(detections: Path, groundtruth: Path, tiles: int):
+    """A real front end's detections file (and its world's ground truth) played `tiles` times in a row: the sim's
+    drive is a closed loop, so the copies continue it (more laps, the same detections each lap)."""
+    dets, gt = read_detections(detections), read_tum(groundtruth)
+    period = float(np.median(np.diff(gt.timestamps)))
+    span = float(gt.timestamps[-1] - gt.timestamps[0]) + period
+    n = len(dets.frames)
+    frames = [dataclasses.replace(f, frame_index=f.frame_index + t * n, timestamp=f.timestamp + t * span)
+              for t in range(tiles) for f in dets.frames]
+    poses = np.concatenate([gt.poses()] * tiles)
+    stamps = np.concatenate([gt.timestamps + t * span for t in range(tiles)])
+    K = default_intrinsics(WIDTH, HEIGHT)  # the sim's camera (the detections header may carry none)
+    K[0, 0] = K[1, 1] = focal_from_header(SlamConfig(), dets.header, K)
+    return frames, Trajectory.from_poses(stamps, poses), K, dets.header
+
+
+def run(frames, gt, K, cfg: SlamConfig, seed: int, isam_variant: dict, header: dict | None = None) -> dict:
     stamps = np.array([f.timestamp for f in frames])
     odo = keyframe_odometry(OdometrySpec("noisy-gt", multiplier=MULTIPLIER, seed=seed), stamps, dataset_odometry=None,
                             groundtruth=gt, sigma_rotation=0.0, sigma_translation=0.0,
                             noisy_gt_base_std=cfg.noisy_gt_base_std, max_gap=1.0)
-    params = slam_params(cfg, float(K[0, 0]), {})
+    params = slam_params(cfg, float(K[0, 0]), header or {})
+    latent_dim = next(len(d.latent) for f in frames for d in f.objects)
     TimedGraph.variant = isam_variant
     backend_module.IncrementalGraph = TimedGraph
     try:
-        backend = Backend(params, DEFAULT_LATENT_DIM, odometry_noise(odo))
+        backend = Backend(params, latent_dim, odometry_noise(odo))
     finally:
         backend_module.IncrementalGraph = IncrementalGraph
     graph = backend._graph
@@ -252,6 +271,9 @@ def main() -> None:
     ap.add_argument("--spurious", type=int, nargs="*", default=[0, 2], help="spurious detections per keyframe, one run each")
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--front-end", nargs=2, type=Path, metavar=("DETECTIONS", "GROUNDTRUTH"),
+                    help="instead of the oracle: a real front end's detections.jsonl and its world's groundtruth.txt, tiled")
+    ap.add_argument("--tiles", type=int, default=10)
     ap.add_argument("--set", nargs="*", default=[], help="[slam] overrides KEY=VALUE for every run (e.g. relinearize_skip=10)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args()
@@ -263,13 +285,14 @@ def main() -> None:
         cfg = dataclasses.replace(cfg, **{key: type(getattr(cfg, key))(value)})
     info = machine_info()
     runs: dict[str, dict] = {}
-    for spurious in args.spurious:
-        frames, gt, K = world_inputs(args.seed, args.keyframes, args.laps, spurious)
+    settings = [(f"front_end_x{args.tiles}", *tiled_front_end(*args.front_end, args.tiles))] if args.front_end else [
+        (f"oracle+{sp}_spurious", *world_inputs(args.seed, args.keyframes, args.laps, sp), None) for sp in args.spurious]
+    for label, frames, gt, K, header in settings:
         for rep in range(args.repeats):  # interleaved, so that a change of load hits every variant alike
             for variant in args.variants:
                 overrides, isam = VARIANTS[variant]
-                name = f"oracle+{spurious}_spurious/{variant}/run{rep + 1}"
-                runs[name] = run(frames, gt, K, dataclasses.replace(cfg, **overrides), args.seed, isam)
+                name = f"{label}/{variant}/run{rep + 1}"
+                runs[name] = run(frames, gt, K, dataclasses.replace(cfg, **overrides), args.seed, isam, header)
                 c = runs[name]["cpu"]
                 print(f"{name}: median {c['median_ms']} ms, last/middle {c['last_over_middle']}, "
                       f"{c['ms_per_100_keyframes']} ms/100 kf (2nd half {c['ms_per_100_keyframes_second_half']}), "
@@ -278,7 +301,10 @@ def main() -> None:
     out = {
         "benchmark": "back end per-keyframe CPU time over a long run (issue 15)",
         "machine": info,
-        "world": {"seed": args.seed, "objects": 20, "keyframes": args.keyframes, "laps": args.laps, "rate_hz": 5.0,
+        "front_end": {"detections": str(args.front_end[0]), "groundtruth": str(args.front_end[1]), "tiles": args.tiles,
+                      "detections_sha256": hashlib.sha256(args.front_end[0].read_bytes()).hexdigest(),
+                      "keyframes": len(runs[next(iter(runs))]["cpu_ms_per_keyframe"])} if args.front_end else None,
+        "world": None if args.front_end else {"seed": args.seed, "objects": 20, "keyframes": args.keyframes, "laps": args.laps, "rate_hz": 5.0,
                   "image": [WIDTH, HEIGHT], "odometry": f"noisy-gt x{MULTIPLIER}", "backend": cfg.backend},
         "slam_overrides": args.set,
         "summary": medians(runs),
