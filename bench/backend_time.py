@@ -2,20 +2,25 @@
 
     python bench/backend_time.py                  # writes bench/results/backend_time.json
     python bench/backend_time.py --quick          # 300 keyframes, a smoke run
-    python bench/backend_time.py --keyframes 1000 --seed 8151 --spurious 2 --out /tmp/x.json
+    python bench/backend_time.py --front-end RUN/detections.jsonl WORLD/groundtruth.txt --tiles 12 \
+        --out bench/results/backend_time_front_end.json      # a real front end's detections, played 12 times
 
 A sim world driven for many laps (20 objects, 1,000 keyframes at 5 Hz = 10 laps by default) with oracle
 detections (geometric visibility: no rendering), plus `--spurious` random detections per keyframe (a random
 point in the camera's view, a random latent: what a front end's false positives look like to the back end;
-most stay tentative and are discarded, some confirm and fill the map with spurious landmarks). EM back end
-with the default [slam] settings, noisy-gt odometry x3. Per keyframe, the back end's CPU time
-(process_time, robust on a shared machine) and each stage's wall time, against the keyframe index:
+most stay tentative and are discarded). Or a real front end's detections file of a sim world, tiled (the
+sim's drive is a closed loop, so the copies continue it). EM back end with the default [slam] settings,
+noisy-gt odometry x3. Per keyframe, the back end's CPU time (process_time, robust on a shared machine),
+split into iSAM2's update, the lazy back-substitution paid by the first estimate read after it, the joint
+marginal query and the rest (Python), against the keyframe index:
 - the slope: least squares CPU ms = base + a * detections + b * keyframe, b as ms per 100 keyframes
-  (the growth at a fixed number of detections);
-- last 10 % / middle 10 % and last 10 % / first 10 % of the CPU time (means), and the same per stage;
-- the landmarks on the map, iSAM2 factors and the variables the last iSAM2 updates re-eliminated.
-Each configuration runs in one process, one after another, so ratios compare like with like; the
-machine and its load are recorded. Seeds: sim world `--seed` (default 8151, no test or default uses it).
+  (the growth at a fixed number of detections), on all keyframes and on the second half;
+- last 10 % / middle 10 % (and first 10 %) of the CPU time (means), and the same per part;
+- what iSAM2's work follows: the earlier observations of the landmarks each keyframe observes, the variables
+  each update re-eliminated.
+Variants (`--variants`) are iSAM2 settings that might flatten it; repeats are interleaved in one process, so
+ratios compare like with like; the machine and its load are recorded, and whether the repeats gave the same
+trajectory and map (sha1). Seeds: sim world `--seed` (default 8151, no test or default uses it).
 """
 
 from __future__ import annotations
