@@ -202,7 +202,7 @@ def run(frames, gt, K, cfg: SlamConfig, seed: int, isam_variant: dict, header: d
         "da_recall": quality.get("recall"),
         "trajectory_sha1": hashlib.sha1(np.ascontiguousarray(result.trajectory.poses()).tobytes()).hexdigest()[:16],
         "map_sha1": hashlib.sha1(np.concatenate([lm.position for lm in result.landmarks] or [np.zeros(0)]).tobytes()).hexdigest()[:16],
-        "cpu_ms_per_keyframe": [round(1e3 * float(c), 3) for c in cpu],
+        "cpu_ms_median_per_100_keyframes": [round(1e3 * float(np.median(cpu[k:k + 100])), 3) for k in range(0, len(cpu), 100)],
     }
 
 
@@ -308,7 +308,7 @@ def main() -> None:
         "machine": info,
         "front_end": {"detections": str(args.front_end[0]), "groundtruth": str(args.front_end[1]), "tiles": args.tiles,
                       "detections_sha256": hashlib.sha256(args.front_end[0].read_bytes()).hexdigest(),
-                      "keyframes": len(runs[next(iter(runs))]["cpu_ms_per_keyframe"])} if args.front_end else None,
+                      "keyframes": runs[next(iter(runs))]["keyframes"]} if args.front_end else None,
         "world": None if args.front_end else {"seed": args.seed, "objects": 20, "keyframes": args.keyframes, "laps": args.laps, "rate_hz": 5.0,
                   "image": [WIDTH, HEIGHT], "odometry": f"noisy-gt x{MULTIPLIER}", "backend": cfg.backend},
         "slam_overrides": args.set,
