@@ -171,20 +171,20 @@ def refine_clusters(
     is per thread), so the result does not depend on the thread count."""
     import cv2
 
-    tasks: list[tuple[int, np.ndarray]] = []  # (which mask, the candidate: a component or the whole mask)
+    # (which mask, the candidate: a component or the whole mask, its unsure pixels: regions only)
+    tasks: list[tuple[int, np.ndarray, np.ndarray | None]] = []
     for i, mask in enumerate(masks):
         if roi_margin <= 0:
-            tasks.append((i, mask))
+            tasks.append((i, mask, None))
             continue
         n, label_image, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
-        tasks += [(i, label_image == comp) for comp in range(1, n)
+        tasks += [(i, label_image == comp, unsure[i]) for comp in range(1, n)
                   if int(stats[comp, cv2.CC_STAT_AREA]) >= min_candidate_area]
 
-    def run(task: tuple[int, np.ndarray]) -> np.ndarray:
-        i, candidate = task
-        if roi_margin <= 0:
-            return grabcut_refine(image, candidate, erosion_kernel, iterations, seed)
-        return grabcut_refine(image, candidate, erosion_kernel, iterations, seed, roi_margin, max_pixels, unsure[i])
+    def run(task: tuple[int, np.ndarray, np.ndarray | None]) -> np.ndarray:
+        _, candidate, candidate_unsure = task
+        return grabcut_refine(image, candidate, erosion_kernel, iterations, seed, roi_margin, max_pixels,
+                              candidate_unsure)
 
     if threads > 1 and len(tasks) > 1:
         from concurrent.futures import ThreadPoolExecutor
@@ -194,7 +194,7 @@ def refine_clusters(
     else:
         refined = [run(t) for t in tasks]
     out = [np.zeros(m.shape, bool) for m in masks]
-    for (i, _), fg in zip(tasks, refined):
+    for (i, _, _), fg in zip(tasks, refined):
         out[i] |= fg
     return out
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from loss_slam_cli.detections import Detection, FrameDetections
 from loss_slam_cli.segment.instances import erode
-from loss_slam_cli.segment.resample import nearest_index
+from loss_slam_cli.segment.resample import resize_nearest_window
 
 CENTRE_FACTOR = 1.0 / math.sqrt(2.0)  # half-depths past the median visible depth (a sphere's)
 
@@ -78,22 +78,6 @@ def robust_depth(depth: np.ndarray, region: np.ndarray) -> tuple[float, float] |
     return median, float(np.median(np.abs(d - median)))
 
 
-def _window(part: np.ndarray, shape: tuple[int, int], full_shape: tuple[int, int], origin: tuple[int, int]):
-    """resize_nearest(full, shape) for a mask `full` (full_shape) that is zero outside `part` (its window at
-    `origin`), computed on the target rows and columns that map into `part`'s set pixels only: the same
-    pixels, at the cost of the object's size rather than the image's. Returns (window, row0, col0)."""
-    rows_any, cols_any = np.flatnonzero(part.any(axis=1)), np.flatnonzero(part.any(axis=0))
-    if rows_any.size == 0:
-        return np.zeros((0, 0), bool), 0, 0
-    rows = nearest_index(shape[0], full_shape[0])
-    cols = nearest_index(shape[1], full_shape[1])
-    r0 = np.searchsorted(rows, rows_any[0] + origin[0])
-    r1 = np.searchsorted(rows, rows_any[-1] + origin[0], side="right")
-    c0 = np.searchsorted(cols, cols_any[0] + origin[1])
-    c1 = np.searchsorted(cols, cols_any[-1] + origin[1], side="right")
-    return part[np.ix_(rows[r0:r1] - origin[0], cols[c0:c1] - origin[1])], int(r0), int(c0)
-
-
 def lift_mask(
     mask: np.ndarray, depth: np.ndarray, K: np.ndarray, image_shape: tuple[int, int], erosion_kernel: int
 ) -> LiftedMask | None:
@@ -107,7 +91,7 @@ def lift_mask(
         return None
     y0, x0 = max(int(rows_any[0]) - erosion_kernel, 0), max(int(cols_any[0]) - erosion_kernel, 0)
     part = mask[y0:int(rows_any[-1]) + 1 + erosion_kernel, x0:int(cols_any[-1]) + 1 + erosion_kernel]
-    at_image, r0, c0 = _window(part, image_shape, mask.shape, (y0, x0))
+    at_image, r0, c0 = resize_nearest_window(part, image_shape, mask.shape, (y0, x0))
     ys, xs = np.nonzero(at_image)
     if xs.size == 0:
         return None
@@ -115,7 +99,7 @@ def lift_mask(
     core = erode(part, erosion_kernel)
     if not core.any():
         core = part
-    core_at_depth, d0, e0 = _window(core, depth.shape[:2], mask.shape, (y0, x0))
+    core_at_depth, d0, e0 = resize_nearest_window(core, depth.shape[:2], mask.shape, (y0, x0))
     depth = np.asarray(depth)
     stats = robust_depth(depth[d0:d0 + core_at_depth.shape[0], e0:e0 + core_at_depth.shape[1]], core_at_depth)
     if stats is None:

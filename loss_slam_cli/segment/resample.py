@@ -41,6 +41,24 @@ def resize_nearest(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return image[np.ix_(rows, cols)]
 
 
+def resize_nearest_window(part: np.ndarray, shape: tuple[int, int], full_shape: tuple[int, int],
+                          origin: tuple[int, int]) -> tuple[np.ndarray, int, int]:
+    """resize_nearest(full, shape) for a mask `full` (full_shape) that is zero outside `part` (its window at
+    `origin`), computed on the target rows and columns that map into `part`'s set pixels only: the same
+    pixels, at the cost of the object's size rather than the image's. Returns (window, row0, col0): the
+    target is zero outside window's rectangle at (row0, col0)."""
+    rows_any, cols_any = np.flatnonzero(part.any(axis=1)), np.flatnonzero(part.any(axis=0))
+    if rows_any.size == 0:
+        return np.zeros((0, 0), bool), 0, 0
+    rows = nearest_index(shape[0], full_shape[0])
+    cols = nearest_index(shape[1], full_shape[1])
+    r0 = np.searchsorted(rows, rows_any[0] + origin[0])
+    r1 = np.searchsorted(rows, rows_any[-1] + origin[0], side="right")
+    c0 = np.searchsorted(cols, cols_any[0] + origin[1])
+    c1 = np.searchsorted(cols, cols_any[-1] + origin[1], side="right")
+    return part[np.ix_(rows[r0:r1] - origin[0], cols[c0:c1] - origin[1])], int(r0), int(c0)
+
+
 def resize_rgb(rgb: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """The colour image at `shape` = (H', W') for GrabCut: area averaging when shrinking, bilinear otherwise."""
     import cv2

@@ -28,7 +28,7 @@ import numpy as np
 
 from loss_slam_cli.datasets.intrinsics import rescaled_intrinsics
 from loss_slam_cli.segment.instances import erode
-from loss_slam_cli.segment.resample import resize_nearest
+from loss_slam_cli.segment.resample import resize_nearest_window
 from loss_slam_cli.segment.size_rules import length_scale
 
 _PAPER_IMAGE = (480, 640)  # the frame size the ring width is pixels of
@@ -61,12 +61,13 @@ def surface_rules(preset: str) -> SurfaceRules | None:
     return None if preset == "authors" else SurfaceRules()
 
 
-def _points(depth: np.ndarray, K_depth: np.ndarray, region: np.ndarray) -> np.ndarray:
-    """(n, 3) camera-frame points of the valid depth where `region` is set."""
+def _points(depth: np.ndarray, K_depth: np.ndarray, region: np.ndarray, origin: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """(n, 3) camera-frame points of the valid depth where `region` is set; `depth` and `region` are the
+    depth image's window at pixel `origin` (row, col)."""
     ys, xs = np.nonzero(region & np.isfinite(depth) & (depth > 0))
     z = depth[ys, xs].astype(np.float64)
-    x = (xs - K_depth[0, 2]) / K_depth[0, 0] * z
-    y = (ys - K_depth[1, 2]) / K_depth[1, 1] * z
+    x = (xs + origin[1] - K_depth[0, 2]) / K_depth[0, 0] * z
+    y = (ys + origin[0] - K_depth[1, 2]) / K_depth[1, 1] * z
     return np.stack([x, y, z], axis=1)
 
 
@@ -78,24 +79,45 @@ def _plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     return n, float(n @ centre)
 
 
+def _depth_window(mask: np.ndarray, dshape: tuple[int, int], pad: int) -> tuple[np.ndarray, tuple[int, int]]:
+    """The mask resampled to the depth image's size (resize_nearest), only on its bounding box there grown by
+    `pad` pixels (cut at the image border), and that window's origin (row, col). Erosion and dilation by up
+    to `pad` - 1 pixels give there what they give on the whole image: the mask is zero outside the box."""
+    rows_any, cols_any = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows_any.size == 0:
+        return np.zeros((0, 0), bool), (0, 0)
+    part = mask[rows_any[0]:rows_any[-1] + 1, cols_any[0]:cols_any[-1] + 1]
+    box, r0, c0 = resize_nearest_window(part, dshape, mask.shape, (int(rows_any[0]), int(cols_any[0])))
+    y0, x0 = max(r0 - pad, 0), max(c0 - pad, 0)
+    y1, x1 = min(r0 + box.shape[0] + pad, dshape[0]), min(c0 + box.shape[1] + pad, dshape[1])
+    out = np.zeros((y1 - y0, x1 - x0), bool)
+    out[r0 - y0:r0 - y0 + box.shape[0], c0 - x0:c0 - x0 + box.shape[1]] = box
+    return out, (y0, x0)
+
+
 def fit_surface(mask: np.ndarray, depth: np.ndarray, K: np.ndarray, image_shape: tuple[int, int],
                 erosion_kernel: int, rules: SurfaceRules) -> SurfaceFit:
     """Planarity of a candidate's points and how far its plane goes on around it. mask: bool at any
-    resolution with the image's field of view; K: the colour image's (image_shape) intrinsics."""
+    resolution with the image's field of view; K: the colour image's (image_shape) intrinsics. Works on the
+    mask's bounding box at the depth image's size grown by the ring (and the erosion): the whole image's
+    result, at the cost of the object's size."""
     import cv2
 
     depth = np.asarray(depth)
     dshape = depth.shape[:2]
-    at_depth = resize_nearest(mask, dshape)
     kernel = max(int(round(erosion_kernel * dshape[0] / mask.shape[0])), 1)
+    width = max(int(round(rules.ring_px * length_scale(dshape, _PAPER_IMAGE))), 1)
+    at_depth, (y0, x0) = _depth_window(mask, dshape, max(kernel, width) + 1)
+    if not at_depth.any():
+        return SurfaceFit(float("nan"), float("nan"), float("nan"), 0, 0)
     core = erode(at_depth, kernel)
     if not core.any():
         core = at_depth
-    width = max(int(round(rules.ring_px * length_scale(dshape, _PAPER_IMAGE))), 1)
     grown = cv2.dilate(at_depth.astype(np.uint8), np.ones((2 * width + 1, 2 * width + 1), np.uint8)).astype(bool)
     ring = grown & ~at_depth
     Kd = rescaled_intrinsics(K, dshape[1] / image_shape[1], dshape[0] / image_shape[0])  # the depth image's K
-    inside, around = _points(depth, Kd, core), _points(depth, Kd, ring)
+    window = depth[y0:y0 + at_depth.shape[0], x0:x0 + at_depth.shape[1]]
+    inside, around = _points(window, Kd, core, (y0, x0)), _points(window, Kd, ring, (y0, x0))
     if len(inside) < max(rules.min_points, 3) or len(around) < rules.min_points:
         return SurfaceFit(float("nan"), float("nan"), float("nan"), len(inside), len(around))
     n, d = _plane(inside)
