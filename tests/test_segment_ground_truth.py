@@ -68,3 +68,23 @@ def test_majority_rule():
     mask[:, 4:10] = True  # 20 of 60 px: mostly room
     assert ground_truth_id(mask, truth) is None
     assert ground_truth_id(np.ones((5, 5), bool), truth) == 3  # any resolution, nearest
+
+
+def test_the_id_is_read_on_the_masks_box_as_on_the_whole_image():
+    """ground_truth_id looks only at the mask's box at the truth's size: the same pixels as the whole mask
+    resampled there, so the same id, for masks smaller, equal and larger than the truth image."""
+    from loss_slam_cli.segment.resample import resize_nearest
+
+    rng = np.random.default_rng(5)
+    truth = np.zeros((48, 64), np.uint16)
+    truth[10:30, 5:25], truth[20:40, 30:60], truth[0:8, 50:64] = 3, 7, 9
+    for shape in ((35, 47), (48, 64), (97, 131)):
+        for _ in range(40):
+            mask = np.zeros(shape, bool)
+            y, x = rng.integers(0, shape[0]), rng.integers(0, shape[1])
+            mask[y:y + rng.integers(1, shape[0]), x:x + rng.integers(1, shape[1])] = True
+            ids = truth[resize_nearest(mask, truth.shape)]
+            values, counts = np.unique(ids, return_counts=True)
+            best = values[np.argmax(counts)]
+            want = int(best) if best > 0 and counts.max() >= 0.5 * ids.size else None
+            assert ground_truth_id(mask, truth) == want

@@ -17,7 +17,7 @@ import numpy as np
 
 from loss_slam_cli.errors import InputError
 from loss_slam_cli.input_files import is_present, read_text
-from loss_slam_cli.segment.resample import resize_nearest
+from loss_slam_cli.segment.resample import resize_nearest_window
 
 MASKS_LIST = "masks.txt"
 MAJORITY = 0.5
@@ -70,8 +70,8 @@ def find_ground_truth(dataset_path: str | Path) -> GroundTruthMasks | None:
 
 def ground_truth_id(mask: np.ndarray, truth: np.ndarray) -> int | None:
     """The object id (> 0) holding at least half of `mask`'s pixels (mask at any resolution), else None."""
-    inside = resize_nearest(mask, truth.shape[:2])
-    ids = truth[inside]
+    inside, r0, c0 = resize_nearest_window(mask, truth.shape[:2], mask.shape, (0, 0))  # the object's box only
+    ids = truth[r0:r0 + inside.shape[0], c0:c0 + inside.shape[1]][inside]
     if ids.size == 0:
         return None
     values, counts = np.unique(ids, return_counts=True)
