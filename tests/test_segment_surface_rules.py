@@ -155,7 +155,8 @@ def _whole_image_fit(mask, depth, K, image_shape, erosion_kernel, rules):
     core = erode(at_depth, max(int(round(erosion_kernel * dshape[0] / mask.shape[0])), 1))
     core = core if core.any() else at_depth
     width = max(int(round(rules.ring_px * length_scale(dshape, _PAPER_IMAGE))), 1)
-    ring = cv2.dilate(at_depth.astype(np.uint8), np.ones((2 * width + 1, 2 * width + 1), np.uint8)).astype(bool) & ~at_depth
+    square = np.ones((2 * width + 1, 2 * width + 1), np.uint8)
+    ring = cv2.dilate(at_depth.astype(np.uint8), square).astype(bool) & ~at_depth
     Kd = rescaled_intrinsics(K, dshape[1] / image_shape[1], dshape[0] / image_shape[0])
     inside, around = _points(depth, Kd, core), _points(depth, Kd, ring)
     if len(inside) < max(rules.min_points, 3) or len(around) < rules.min_points:

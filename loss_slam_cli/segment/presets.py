@@ -20,9 +20,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     # threads: k-means restarts and GrabCut candidates on 2 threads, the same results as on one;
     # grabcut_iterations 3: the same recall and precision as 5 on the tuning worlds (docs/segment.md)
     "paper": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "threads": 2},
-    # fast: 4 restarts on every 20th descriptor: cheaper than 3 on every 10th, and recall back near paper's on
-    # the dev worlds (docs/segment.md, "Speed, session 5"); 4 restarts on 2 threads take the wall time of 3
-    "fast": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "nredo": 4, "train_every": 20, "threads": 2},
+    # fast: 4 restarts (3 before): more recall on the dev worlds, and on 2 threads the wall time of 3 (two
+    # rounds); docs/segment.md, "Speed, session 5"
+    "fast": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "nredo": 4, "threads": 2},
 }
 
 
