@@ -312,8 +312,9 @@ def _summary(results: list[dict[str, Any]]) -> dict[str, Any]:
             "detection_recall": median([r["detection"] for r in mine], "recall"),
             "median_3d_error_m": median([r["points"] for r in mine], "median_3d_error_m"),
             "defaults": {k: median([r["slam"] for r in mine], k) for k in keys},
-            "before_issue_15": {k: median([r["slam_before_issue_15"] for r in mine], k) for k in keys},
         }
+        if all("slam_before_issue_15" in r for r in mine):
+            summary[encoder]["before_issue_15"] = {k: median([r["slam_before_issue_15"] for r in mine], k) for k in keys}
         if all("slam_centre_points" in r for r in mine):
             summary[encoder]["median_3d_error_m_centre_points"] = median([r["points_centre"] for r in mine], "median_3d_error_m")
             summary[encoder]["centre_points"] = {k: median([r["slam_centre_points"] for r in mine], k) for k in keys}
@@ -326,6 +327,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--encoders", nargs="+", default=list(ENCODERS))
     ap.add_argument("--work", type=Path, default=Path("/tmp/loss-slam-front-end-map"))
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="[slam] overrides, e.g. confirm_observations=3")
+    ap.add_argument("--defaults-only", action="store_true",
+                    help="only the [slam] defaults (with --set): no BEFORE, no centre points (a quick back-end comparison)")
     ap.add_argument("--skip-missing", action="store_true",
                     help="skip a world and encoder whose front end has not made detections yet (listed as skipped)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "front_end_map.json")
@@ -354,9 +357,10 @@ def main(argv: list[str] | None = None) -> None:
                 "detection": detection_quality(world, frames),
                 "points": {k: v for k, v in points.items() if k != "samples"},
                 "slam": back_end(world, detections, frames, overrides),
-                "slam_before_issue_15": back_end(world, detections, frames, {**overrides, **BEFORE}),
             }
-            surface = surface_frames(path.parent, detections)
+            if not args.defaults_only:
+                entry["slam_before_issue_15"] = back_end(world, detections, frames, {**overrides, **BEFORE})
+            surface = None if args.defaults_only else surface_frames(path.parent, detections)
             if surface is not None:  # the same detections with [segment] centre_points (segment/lift.py)
                 centred = [frame_centres(f, fx) for f in surface]
                 labelled = label_detections(world, DetectionsFile(detections.header, centred))

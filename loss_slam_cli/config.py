@@ -126,6 +126,9 @@ class SlamConfig:
     # confirm_window s of the first; unconfirmed ones leave the map (docs/slam.md); 1 = confirmed at once
     confirm_observations: int = 2
     confirm_window: float = 2.0  # s
+    # a discarded landmark stays dormant this long (s): a new landmark that matches it (latent gate and a
+    # chi-square position gate) takes its detections back and confirms (an object seen once per lap); 0 = off
+    revive_window: float = 12.0
     # duplicate merging: pairs within search_radius rarely seen side by side, the latent gate (alpha)
     # and a chi-square position gate on their joint marginal
     merge: bool = True

@@ -34,7 +34,7 @@ def test_a_one_off_detection_never_reaches_the_map_and_leaves_the_graph(corridor
     noisy = with_extra(dets, {10: [spurious(dets, 10, [0.3, -0.2, 2.0], 1)], 30: [spurious(dets, 30, [-0.4, 0.1, 1.5], 2)]})
     clean, result = run(dets, odometry, "em"), run(noisy, odometry, "em")
     assert len(result.landmarks) == 2 and {lm.id for lm in result.landmarks} == {lm.id for lm in result.landmarks if lm.observations > 2}
-    assert result.lifecycle == {"created": 4, "confirmed": 2, "tentative_at_end": 0, "discarded_unconfirmed": 2, "merged": 0}
+    assert result.lifecycle == {"created": 4, "confirmed": 2, "tentative_at_end": 0, "discarded_unconfirmed": 2, "merged": 0, "revived": 0}
     assert result.n_factors == clean.n_factors  # the discarded landmarks' factors were removed
     assert np.allclose(result.trajectory.positions, clean.trajectory.positions, atol=1e-6)
     doc = landmarks_document(result, LATENT_DIM)
@@ -45,12 +45,15 @@ def test_confirmation_needs_the_count_within_the_window():
     # the object is in view at keyframes 20 and 30 only: 2 s apart at 5 Hz
     gt, dets = corridor([obj(1, 1, 1.0, 2.5)], 40, step=0.05, visible=lambda i, o: i in (20, 30))
     odometry = noisy_odometry(gt, 1, seed=0)
-    short = run(dets, odometry, "em", confirm_window=1.5)
+    short = run(dets, odometry, "em", confirm_window=1.5, revive_window=0.0)
     assert short.landmarks == [] and short.lifecycle["discarded_unconfirmed"] == 2  # one made at 20, one at 30
-    long = run(dets, odometry, "em", confirm_window=2.5)
+    long = run(dets, odometry, "em", confirm_window=2.5, revive_window=0.0)
     assert len(long.landmarks) == 1 and long.landmarks[0].observations == 2 and long.lifecycle["confirmed"] == 1
-    three = run(dets, odometry, "em", confirm_window=2.5, confirm_observations=3)
+    three = run(dets, odometry, "em", confirm_window=2.5, confirm_observations=3, revive_window=0.0)
     assert three.landmarks == [] and three.lifecycle["discarded_unconfirmed"] == 1
+    # the default: the landmark made at 20 was dormant, the one made at 30 revives it (tests/test_slam_lifecycle_revival.py)
+    revived = run(dets, odometry, "em", confirm_window=1.5)
+    assert len(revived.landmarks) == 1 and revived.landmarks[0].observations == 2 and revived.lifecycle["revived"] == 1
 
 
 def test_discarding_a_landmark_with_two_observations_removes_its_influence(corridor_world):

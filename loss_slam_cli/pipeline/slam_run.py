@@ -34,6 +34,7 @@ from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.backend import KeyframeEstimate, SlamParams, SlamResult
 from loss_slam_cli.slam.latent_gate import gate_alpha
 from loss_slam_cli.slam.merging import MergeParams
+from loss_slam_cli.slam.revival import RevivalParams
 from loss_slam_cli.slam.noise_model import MeasurementNoise, measurement_noise
 from loss_slam_cli.keyframe_odometry import KeyframeOdometry
 from loss_slam_cli.odometry import resolve_keyframe_odometry
@@ -66,6 +67,7 @@ def slam_params(cfg: SlamConfig, focal_length: float, header: dict[str, Any] | N
         confirm_window=cfg.confirm_window,
         merge=MergeParams(cfg.merge, cfg.merge_beta, cfg.search_radius, cfg.merge_every, cfg.merge_max_co_observed,
                           cfg.merge_part_extent),
+        revival=RevivalParams(cfg.revive_window, cfg.beta, cfg.search_radius),
     )
 
 

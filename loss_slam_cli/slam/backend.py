@@ -22,6 +22,9 @@ Per keyframe:
    (merging.py) are merged into one landmark. Both change factors already in iSAM2: each observation's
    factor is removed (`removeFactorIndices`) and re-added on the surviving landmarks (a mixture loses the
    discarded component, or has the merged one's weight added to the survivor's), all in the next update.
+   A discarded landmark stays dormant for `revival.window` s: after the update, a landmark this keyframe
+   made that matches a dormant one (slam/revival.py) gets the dormant one's detections back (their factors
+   are re-added on it in the next update) and is confirmed once it holds enough of them.
 The detection's latent is folded into its best landmark's running mean. `finish()` re-assigns mixture
 observations to their best component at the final estimate (for the map's bookkeeping and DA quality);
 its landmarks are the confirmed ones (the map); the others are counted in `SlamResult.lifecycle`.
@@ -48,6 +51,7 @@ from loss_slam_cli.slam.factors import MixtureComponents, bearing_range_factor, 
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key, pose_key
 from loss_slam_cli.slam.landmark_map import CONFIRMED, DISCARDED, MERGED, TENTATIVE, LandmarkMap
 from loss_slam_cli.slam.merging import MergeCounts, MergeParams, merge_candidates, survivor
+from loss_slam_cli.slam.revival import RevivalParams, revivals
 from loss_slam_cli.slam.noise_model import MeasurementNoise, odometry_covariance_model, odometry_model, prior_model
 from loss_slam_cli.trajectory import Trajectory
 
@@ -67,6 +71,7 @@ class SlamParams:
     confirm_observations: int = 1  # detections (the first included) that make a landmark confirmed; 1 = at once
     confirm_window: float = 0.0  # s after the first detection
     merge: MergeParams = MergeParams(enabled=False)  # radius: set to the search radius by the caller
+    revival: RevivalParams = RevivalParams()  # window 0: a discarded landmark is gone for good
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -84,6 +89,8 @@ class SlamParams:
         if not 0.0 < m.beta < 1.0 or m.every < 1 or not 0.0 <= m.max_co_observed <= 1.0 or not m.part_extent >= 0:
             raise UsageError("[slam] merge_beta must be in (0, 1), merge_every >= 1, merge_max_co_observed in [0, 1] "
                              f"and merge_part_extent >= 0 m, got {m.beta}, {m.every}, {m.max_co_observed}, {m.part_extent}")
+        if not self.revival.window >= 0:
+            raise UsageError(f"[slam] revive_window must be >= 0 s, got {self.revival.window}")
 
 
 @dataclass(frozen=True)
@@ -158,6 +165,7 @@ class SlamResult:
     n_factors: int
     lifecycle: dict[str, int] = field(default_factory=dict)  # created, confirmed, tentative_at_end, discarded, merged
     merges: list[dict[str, float | int | None]] = field(default_factory=list)  # keyframe, kept, merged, d2, cosine, gt ids
+    revivals: list[dict[str, float | int | None]] = field(default_factory=list)  # keyframe, revived, into, d2, cosine, gt ids
     merge_counts: dict[str, int] = field(default_factory=dict)  # pairs tested and rejected by each test
     landmark_status: list[str] = field(default_factory=list)  # per landmark id: confirmed | tentative | discarded | merged
     skipped_keyframes: list[int] = field(default_factory=list)  # set by the caller: frames it did not add
@@ -184,7 +192,8 @@ class Backend:
     def __init__(self, params: SlamParams, latent_dim: int, odometry_noise: OdometryNoise):
         self.params = params
         self.odometry_noise = odometry_noise
-        self._map = LandmarkMap(latent_dim, params.gates.search_radius, params.confirm_observations, params.confirm_window)
+        self._map = LandmarkMap(latent_dim, params.gates.search_radius, params.confirm_observations, params.confirm_window,
+                                params.revival.window)
         self._graph = IncrementalGraph(params.relinearize_threshold, params.relinearize_skip, self._describe)
         self._counts = GateCounts()
         self._observations: list[Observation] = []
@@ -192,6 +201,8 @@ class Backend:
         self._obs_of: dict[int, list[int]] = {}  # landmark -> observations whose factor involves it
         self._touched: set[int] = set()  # landmarks observed since the last merge check
         self._merges: list[dict[str, float | int | None]] = []
+        self._revivals: list[dict[str, float | int | None]] = []
+        self._dormant_obs: dict[int, list[int]] = {}  # dormant landmark -> observations that lost their factor with it
         self._merge_counts = MergeCounts()
         self._stamps: list[float] = []
         self._frame_indices: list[int] = []
@@ -248,9 +259,12 @@ class Backend:
         self._stage["odometry"] += t_life - t_start
         for j in self._map.expired(float(stamp)):
             self._discard(j, i)
+        for j in self._map.forget_dormant(float(stamp)):
+            del self._dormant_obs[j]
         t_odo = time.perf_counter()
         self._stage["lifecycle"] += t_odo - t_life
 
+        n_before = len(self._map)
         decisions = self._associate(i, pose, delta, covariance, list(detections))
         t_assoc = time.perf_counter()
         self._stage["association"] += t_assoc - t_odo
@@ -258,6 +272,10 @@ class Backend:
         self._pose = self._graph.pose(i)
         t_upd = time.perf_counter()
         self._stage["isam2_update"] += t_upd - t_assoc
+        if len(self._map.dormant) and len(self._map) > n_before:
+            self._revive(i, range(n_before, len(self._map)))
+            self._stage["lifecycle"] += time.perf_counter() - t_upd
+            t_upd = time.perf_counter()
         every = self.params.grid_refresh_every
         if every > 0 and (i + 1) % every == 0:
             for j in self._map.live_ids():
@@ -354,10 +372,28 @@ class Backend:
         self._add_factor(o, weights)
 
     def _discard(self, j: int, i: int) -> None:
-        for o in list(self._obs_of.pop(j, [])):
+        dormant = self.params.revival.window > 0
+        position = self._graph.point(j) if dormant else np.zeros(3)
+        covariance = self._graph.marginal_covariance(landmark_key(j)) if dormant else np.zeros((3, 3))
+        refs = list(self._obs_of.pop(j, []))
+        for o in refs:
             self._rewire(o, {j: None})
-        self._map.discard(j, i)
+        if dormant:  # the observations left without a factor: a revival gives them back
+            self._dormant_obs[j] = [o for o in refs if self._observations[o].landmark == j]
+        self._map.discard(j, i, self._stamps[i], position, covariance)
         self._touched.discard(j)
+
+    def _revive(self, i: int, new: range) -> None:
+        gates, lmap = self.params.gates, self._map
+        for r in revivals(self._graph, lmap, new, gates.alpha, gates.geometric_only, self.params.revival):
+            gt = {r.new: self._majority_object(r.new), r.dormant: self._majority_object(r.dormant, self._dormant_obs[r.dormant])}
+            for o in self._dormant_obs.pop(r.dormant):
+                self._observations[o].landmark = r.new
+                self._add_factor(o, {r.new: 1.0})
+            lmap.revive(r.new, r.dormant)
+            self._touched.add(r.new)
+            self._revivals.append({"keyframe": i, "revived": r.dormant, "into": r.new, "d2": round(r.d2, 6), "cosine": round(r.cosine, 6),
+                                   "gt_object_revived": gt[r.dormant], "gt_object_into": gt[r.new]})
 
     def _merge_duplicates(self, i: int) -> None:
         gates, lmap = self.params.gates, self._map
@@ -378,9 +414,10 @@ class Backend:
             self._merges.append({"keyframe": i, "kept": keep, "merged": gone, "d2": round(c.d2, 6), "cosine": round(c.cosine, 6),
                                  "gt_object_kept": gt[keep], "gt_object_merged": gt[gone]})
 
-    def _majority_object(self, j: int) -> int | None:
+    def _majority_object(self, j: int, refs: list[int] | None = None) -> int | None:
         """The ground-truth object most of landmark j's detections came from (sim bookkeeping; None without)."""
-        ids = [self._observations[o].gt_object_id for o in self._obs_of.get(j, []) if self._observations[o].landmark == j]
+        refs = self._obs_of.get(j, []) if refs is None else refs
+        ids = [self._observations[o].gt_object_id for o in refs if self._observations[o].landmark == j]
         ids = [g for g in ids if g is not None]
         return max(sorted(set(ids)), key=ids.count) if ids else None
 
@@ -430,6 +467,7 @@ class Backend:
             "tentative_at_end": statuses.count(TENTATIVE),
             "discarded_unconfirmed": statuses.count(DISCARDED),
             "merged": statuses.count(MERGED),
+            "revived": len(self._revivals),
         }
         stage = dict(self._stage, final_estimate=time.perf_counter() - t0)
         stamps = np.array(self._stamps)
@@ -447,6 +485,7 @@ class Backend:
             n_factors=graph.n_factors,
             lifecycle=lifecycle,
             merges=list(self._merges),
+            revivals=list(self._revivals),
             merge_counts=self._merge_counts.as_dict(),
             landmark_status=statuses,
             associations=self._log.records(lmap.records, self._stamps, estimate),

@@ -9,6 +9,9 @@ Lifecycle: a landmark is born `tentative`; it becomes `confirmed` once `confirm_
 (its first included) were assigned to it within `confirm_window` seconds of its first one. A tentative
 landmark whose window has passed is `discarded`; a landmark folded into another one is `merged`. Discarded
 and merged landmarks leave the grid (no detection can reach them) and keep their record for the report.
+A discarded landmark stays *dormant* for `revive_window` seconds: its last position and marginal covariance
+sit in a second grid (`dormant`) where slam/revival.py looks for it when a new landmark is made near it; a
+revived one is folded into that new landmark (`revive`: status `merged`), which counts its detections.
 Ids are never reused.
 """
 
@@ -33,6 +36,8 @@ class LandmarkRecord:
     merged_into: int | None = None
     retired_at: int | None = None  # keyframe at which it was discarded or merged
     keyframes: set[int] = field(default_factory=set)  # keyframes whose detections were assigned to it
+    retired_stamp: float | None = None  # s, when it was discarded (dormant until revive_window after it)
+    revived_into: int | None = None  # the new landmark a dormant one was folded into
 
     @property
     def live(self) -> bool:
@@ -40,9 +45,13 @@ class LandmarkRecord:
 
 
 class LandmarkMap:
-    def __init__(self, latent_dim: int, grid_cell: float, confirm_observations: int = 1, confirm_window: float = 0.0):
+    def __init__(self, latent_dim: int, grid_cell: float, confirm_observations: int = 1, confirm_window: float = 0.0,
+                 revive_window: float = 0.0):
         self.latent_dim = int(latent_dim)
         self.grid = SpatialGrid(grid_cell)
+        self.dormant = SpatialGrid(grid_cell)  # discarded landmarks that a new one may still revive
+        self.dormant_covariance: dict[int, np.ndarray] = {}  # their marginal covariance when discarded
+        self.revive_window = float(revive_window)
         self.records: list[LandmarkRecord] = []
         self.confirm_observations = int(confirm_observations)
         self.confirm_window = float(confirm_window)
@@ -87,8 +96,39 @@ class LandmarkMap:
         """Tentative landmarks whose confirmation window has passed at `stamp` (sorted)."""
         return sorted(j for j in self.tentative if stamp - self.records[j].first_stamp > self.confirm_window + 1e-9)
 
-    def discard(self, j: int, keyframe: int) -> None:
+    def discard(self, j: int, keyframe: int, stamp: float, position: np.ndarray, covariance: np.ndarray) -> None:
+        """Retire an unconfirmed landmark; with a revive window it stays dormant at `position` (its estimate)."""
         self._retire(j, DISCARDED, keyframe)
+        self.records[j].retired_stamp = float(stamp)
+        if self.revive_window > 0:
+            self.dormant.set(j, position)
+            self.dormant_covariance[j] = np.asarray(covariance, dtype=float)
+
+    def forget_dormant(self, stamp: float) -> list[int]:
+        """Dormant landmarks discarded more than revive_window before `stamp` can no longer be revived (returned)."""
+        old = [j for j in self.dormant_covariance if stamp - self.records[j].retired_stamp > self.revive_window + 1e-9]
+        for j in old:
+            self._wake(j)
+        return old
+
+    def _wake(self, j: int) -> None:
+        self.dormant.remove(j)
+        del self.dormant_covariance[j]
+
+    def revive(self, keep: int, dormant: int) -> None:
+        """Fold dormant landmark `dormant` into the new landmark `keep`: latent sums and counts add, and `keep`
+        is confirmed once the two hold confirm_observations detections (the revival is the re-observation)."""
+        a, b = self.records[keep], self.records[dormant]
+        self._sums[keep] += self._sums[dormant]
+        self._normalise(keep)
+        a.assigned += b.assigned
+        a.keyframes |= b.keyframes
+        a.first_seen, a.first_stamp = min(a.first_seen, b.first_seen), min(a.first_stamp, b.first_stamp)
+        if a.status == TENTATIVE and a.assigned >= self.confirm_observations:
+            a.status = CONFIRMED
+            self.tentative.discard(keep)
+        self._wake(dormant)
+        b.status, b.merged_into, b.revived_into = MERGED, keep, keep
 
     def merge(self, keep: int, gone: int, keyframe: int) -> None:
         """Fold landmark `gone` into `keep`: latent sums and counts add; `keep` is confirmed if either was or

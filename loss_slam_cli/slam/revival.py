@@ -1,0 +1,74 @@
+"""Dormant landmarks: an object seen once per pass is re-detected after its confirmation window has passed.
+
+A robot that goes round a room sees some objects in one keyframe per lap (a narrow gap, a corner, an object
+at the edge of the view): each sighting makes a tentative landmark that is never re-observed within
+`confirm_window` and is discarded (landmark_map.py), so the object never reaches the map. A discarded
+landmark therefore stays dormant for `revive_window` seconds (its factors are out of iSAM2 and no detection
+is gated against it: it pulls nothing), and each landmark a keyframe makes is tested, after that keyframe's
+iSAM2 update, against the dormant landmarks within the search radius:
+1. latent gate: cos(latent_new, latent_dormant) > alpha (skipped with geometric_only);
+2. position gate: with d = p_new - p_dormant and S = Sigma_new + Sigma_dormant (the new landmark's marginal
+   now, the dormant one's when it was discarded; their correlation through the trajectory is unknown and
+   left out, which can only widen S), D^2 = d^T S^-1 d < chi2.ppf(beta, 3).
+Every dormant landmark that passes both is the same object: it is folded into the new landmark, whose
+detection re-observed it (its detections' factors are re-added on the new landmark, latent sums and counts
+add, and it is confirmed once they hold `confirm_observations` detections).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Iterable
+
+import numpy as np
+from scipy.stats import chi2
+
+from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key
+from loss_slam_cli.slam.landmark_map import LandmarkMap
+
+
+@dataclass(frozen=True)
+class RevivalParams:
+    window: float = 0.0  # s after a landmark was discarded during which it can be revived; 0 = never
+    beta: float = 0.99  # chi-square (3 dof) probability of the position gate
+    radius: float = 1.5  # m, pre-filter (the search radius)
+
+    @cached_property
+    def d2_max(self) -> float:
+        return float(chi2.ppf(self.beta, 3))
+
+
+@dataclass(frozen=True)
+class Revival:
+    new: int
+    dormant: int
+    d2: float
+    cosine: float
+
+
+def revivals(
+    graph: IncrementalGraph, lmap: LandmarkMap, new: Iterable[int], alpha: float, geometric_only: bool, params: RevivalParams,
+) -> list[Revival]:
+    """(new landmark, dormant landmark) pairs passing both gates; each dormant one at most once, to the new
+    landmark it fits best (smallest D^2, ties by ids: deterministic)."""
+    found = []
+    for j in sorted(new):
+        p = graph.point(j)
+        near = lmap.dormant.query(p, params.radius)
+        if geometric_only:
+            near = [(k, float(lmap.latent(j) @ lmap.latent(k))) for k in near]
+        else:
+            near = [(k, c) for k in near if (c := float(lmap.latent(j) @ lmap.latent(k))) > alpha]
+        if not near:
+            continue
+        P = graph.marginal_covariance(landmark_key(j))
+        for k, cos in near:
+            d = p - lmap.dormant.position(k)
+            d2 = float(d @ np.linalg.solve(P + lmap.dormant_covariance[k], d))
+            if d2 < params.d2_max:
+                found.append(Revival(j, k, d2, cos))
+    best: dict[int, Revival] = {}
+    for r in sorted(found, key=lambda r: (r.d2, r.new, r.dormant)):
+        best.setdefault(r.dormant, r)
+    return sorted(best.values(), key=lambda r: (r.new, r.dormant))
