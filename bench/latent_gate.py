@@ -3,16 +3,22 @@
 
     python bench/latent_gate.py                       # calibration worlds 4101, 4102; classic and tiny_dino
     python bench/latent_gate.py --work /tmp/fem       # reuse bench/front_end_map.py's worlds and run folders
+    python bench/latent_gate.py --seeds 4101 4102:photo --encoders classic --write-manifest   # into models/classic.json
 
 Worlds of the sample's shape (bench/front_end_map.py's WORLD), seeds no test, default, training or benchmark
 uses; the front end at its defaults; each detection labelled with its ground-truth object (front_end_map.py).
 - cosine similarity, as the latent gate sees it: a detection's latent against the mean latent of the other
   detections of its own object (re-observation) and of every other object (different objects: split into
-  other-looking, i.e. another appearance, and look-alikes, the sim's repeated textures);
+  other-looking, i.e. another appearance, and look-alikes, the sim's repeated textures); and against the mean
+  of its object's earlier detections only (what a landmark holds when the detection arrives), by how many
+  those are (`re_observation_by_detections`: 1, 2, 3 or more);
 - alpha at a false-match rate FMR: the cosine that FMR of the other-looking pairs within the search radius
   (the candidates the gate sees) exceed, and the share of re-observations it keeps; the encoder's `alpha` is
-  the lower of the threshold at FMR 0.05 and the one that keeps 90 % of re-observations: a latent false match
-  still has to pass the Mahalanobis gate, a missed re-observation always makes a new landmark;
+  the lower of the threshold at FMR 0.05 and the one that keeps 90 % of re-observations against the mean of
+  their object's earlier detections (what the gate compares: a landmark's running mean when the detection
+  arrives; the leave-one-out mean of all the others, the rule's statistic before 2026-12-17, knows the
+  detections still to come and agrees more): a latent false match still has to pass the Mahalanobis gate, a
+  missed re-observation always makes a new landmark;
 - point noise about each object's mean detected point (what a landmark converges to): bearing deviation
   (rad; per axis, the Rayleigh sigma whose 95 % quantile is the angles' 95 % quantile) and range deviation
   (m: per range quartile the normal sigma whose central 95 % holds 95 % of the deviations, fitted as
@@ -35,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from front_end_map import WORLD, front_end, label_detections, make_world  # noqa: E402
+from front_end_map import WORLD, front_end, label_detections, make_world, world_name  # noqa: E402
 
 from loss_slam_cli.atomic import write_text_atomic  # noqa: E402
 from loss_slam_cli.config import SlamConfig  # noqa: E402
@@ -93,6 +99,21 @@ def cosines(dets: list[dict[str, Any]], radius: float) -> dict[str, np.ndarray]:
             "look_alikes": np.array(alike)}
 
 
+def by_detections(dets: list[dict[str, Any]], buckets: int = 3) -> dict[str, np.ndarray]:
+    """Detection vs the mean latent of its object's earlier detections (in time), by their number (1, 2, ...,
+    the last bucket: that many or more)."""
+    sums: dict[Any, np.ndarray] = {}
+    count: dict[Any, int] = {}
+    out: dict[str, list[float]] = {str(n): [] for n in range(1, buckets + 1)}
+    for d in dets:  # in time order (front_end_map.label_detections keeps the file's order)
+        o = d["object"]
+        if o in sums and np.linalg.norm(sums[o]) > 1e-9:
+            out[str(min(count[o], buckets))].append(float(d["latent"] @ (sums[o] / np.linalg.norm(sums[o]))))
+        sums[o] = sums.get(o, 0.0) + d["latent"]
+        count[o] = count.get(o, 0) + 1
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
 def point_noise(dets: list[dict[str, Any]]) -> dict[str, float]:
     """Spread of detections about their object's mean detected point, in bearing and range."""
     means = {o: np.mean([d["world"] for d in dets if d["object"] == o], axis=0) for o in {d["object"] for d in dets}}
@@ -133,52 +154,97 @@ def _range_model(ranges: np.ndarray, errors: np.ndarray, bins: int = 4) -> tuple
     return _covering_std(errors), 0.0
 
 
-def gate_statistics(c: dict[str, np.ndarray]) -> dict[str, Any]:
+def gate_statistics(c: dict[str, np.ndarray], by_count: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
     q = lambda x: {f"q{int(p * 100):02d}": round(float(np.quantile(x, p)), 4) for p in QUANTILES} if len(x) else {}  # noqa: E731
     thresholds = {}
     for fmr in FALSE_MATCH_RATES:
         alpha = float(np.quantile(c["other_looking_nearby"], 1.0 - fmr))
         thresholds[str(fmr)] = {"alpha": round(alpha, 4), "re_observations_kept": round(float((c["same_object"] > alpha).mean()), 4),
+                                "re_observations_kept_gate_view": round(float((c["same_object_earlier"] > alpha).mean()), 4),
                                 "look_alikes_passed": round(float((c["look_alikes"] > alpha).mean()), 4) if len(c["look_alikes"]) else None}
     at_fmr = float(np.quantile(c["other_looking_nearby"], 1.0 - FALSE_MATCH_RATE))
-    at_miss = float(np.quantile(c["same_object"], MISS_RATE))
+    at_miss = float(np.quantile(c["same_object_earlier"], MISS_RATE))
     alpha = min(at_fmr, at_miss)
+    extra = {}
+    if by_count:
+        extra["re_observation_by_detections"] = {
+            n: {"pairs": int(len(v)), "miss_rate_threshold": round(float(np.quantile(v, MISS_RATE)), 4), **q(v)}
+            for n, v in by_count.items() if len(v)}
     return {
         "alpha": round(alpha, 3),
         "rule": f"min(cosine exceeded by {FALSE_MATCH_RATE:g} of other-looking neighbours = {at_fmr:.3f}, "
-                f"cosine keeping {1 - MISS_RATE:g} of re-observations = {at_miss:.3f})",
+                f"cosine keeping {1 - MISS_RATE:g} of re-observations against their earlier detections = {at_miss:.3f})",
         "false_match_rate_at_alpha": round(float((c["other_looking_nearby"] > alpha).mean()), 4),
-        "re_observations_kept_at_alpha": round(float((c["same_object"] > alpha).mean()), 4),
+        "re_observations_kept_at_alpha": round(float((c["same_object_earlier"] > alpha).mean()), 4),
         "pairs": {k: int(len(v)) for k, v in c.items()},
         "quantiles": {k: q(v) for k, v in c.items()},
         "at_false_match_rate": thresholds,
+        **extra,
     }
+
+
+def manifest_block(encoder: str, stats: dict[str, Any], noise: dict[str, float], settings: dict[str, Any],
+                   seeds: list[str]) -> dict[str, Any]:
+    """The `gate_statistics` an encoder's manifest holds (encoder/gate_statistics.py reads it)."""
+    q = stats["quantiles"]
+    latent = {
+        "alpha": stats["alpha"], "rule": stats["rule"], "false_match_rate_at_alpha": stats["false_match_rate_at_alpha"],
+        "re_observation_cosine": {k: q["same_object_earlier"][k] for k in ("q05", "q10", "q25", "q50", "q90")},
+        "other_looking_neighbour_cosine": {k: q["other_looking_nearby"][k] for k in ("q10", "q50", "q75", "q90", "q95")},
+    }
+    return {
+        "encoder": encoder,
+        "measured_with": {k: settings[k] for k in ("load_size", "stride")},
+        "measured_on": f"sim worlds {', '.join(seeds)} (84 keyframes at 5 Hz, 3 laps, 20 objects, 320x240), "
+                       f"{noise['detections']} detections; bench/latent_gate.py, {datetime.date.today().isoformat()}",
+        "latent": latent,
+        "point_noise": {k: noise[k] for k in ("bearing_sigma_rad", "range_sigma_m", "range_sigma_quadratic")},
+    }
+
+
+def write_manifest(encoder: str, block: dict[str, Any]) -> Path:
+    """models/ENCODER.json's gate_statistics := block (the file is made for an encoder without weights)."""
+    path = ROOT / "loss_slam_cli" / "models" / f"{encoder}.json"
+    doc = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {"name": encoder}
+    doc["gate_statistics"] = block
+    write_text_atomic(path, json.dumps(doc, indent=1) + "\n")
+    return path
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, nargs="+", default=list(CALIBRATION_SEEDS))
+    ap.add_argument("--seeds", nargs="+", default=[str(s) for s in CALIBRATION_SEEDS], help="world seeds, N or N:photo")
     ap.add_argument("--encoders", nargs="+", default=["classic", "tiny_dino"])
     ap.add_argument("--work", type=Path, default=Path("/tmp/loss-slam-front-end-map"))
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "latent_gate.json")
+    ap.add_argument("--write-manifest", action="store_true", help="store the statistics in loss_slam_cli/models/ENCODER.json")
     args = ap.parse_args(argv)
     from machine_info import machine_info
 
     per_encoder = {}
     for encoder in args.encoders:
         dets_all: list[dict[str, Any]] = []
-        cos_all: dict[str, list[float]] = {"same_object": [], "other_looking": [], "other_looking_nearby": [], "look_alikes": []}
-        for seed in args.seeds:
-            world = make_world(args.work, str(seed))
+        cos_all: dict[str, list[float]] = {"same_object": [], "same_object_earlier": [], "other_looking": [],
+                                           "other_looking_nearby": [], "look_alikes": []}
+        count_all: dict[str, list[float]] = {}
+        for spec in args.seeds:
+            world = make_world(args.work, spec)
             path, _ = front_end(args.work, world, encoder)
             detections = read_detections(path)
-            dets = _collect(world, label_detections(world, detections), seed)
+            dets = _collect(world, label_detections(world, detections), world_name(spec)[0])
             dets_all.extend(dets)
             for k, v in cosines(dets, SEARCH_RADIUS).items():
                 cos_all[k].extend(v.tolist())
-        stats = gate_statistics({k: np.asarray(v) for k, v in cos_all.items()})
-        per_encoder[encoder] = {"latent": stats, "point_noise": point_noise(dets_all), "settings": detections.header.get("encoder")}
-        print(encoder, json.dumps(stats["at_false_match_rate"]), json.dumps(per_encoder[encoder]["point_noise"]), flush=True)
+            for k, v in by_detections(dets).items():
+                count_all.setdefault(k, []).extend(v.tolist())
+                cos_all["same_object_earlier"].extend(v.tolist())
+        stats = gate_statistics({k: np.asarray(v) for k, v in cos_all.items()}, {k: np.asarray(v) for k, v in count_all.items()})
+        noise = point_noise(dets_all)
+        per_encoder[encoder] = {"latent": stats, "point_noise": noise, "settings": detections.header.get("encoder")}
+        print(encoder, stats["rule"], json.dumps(stats.get("re_observation_by_detections")), json.dumps(noise), flush=True)
+        if args.write_manifest:
+            block = manifest_block(encoder, stats, noise, detections.header["encoder"], args.seeds)
+            print("wrote", write_manifest(encoder, block))
     doc = {"bench": "latent_gate", "date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine_info(),
            "settings": {"world": WORLD, "seeds": args.seeds, "front_end": "loss-slam slam defaults (paper presets)"},
            "encoders": per_encoder}

@@ -18,14 +18,16 @@ def test_auto_alpha_follows_the_encoder_and_a_number_wins():
 
 
 def test_measured_statistics_apply_to_the_settings_they_were_measured_with():
-    from loss_slam_cli.encoder.classic import CLASSIC_GATE_STATISTICS, ClassicEncoder, ClassicParams
+    from loss_slam_cli.encoder.classic import ClassicEncoder, ClassicParams
+    from loss_slam_cli.encoder.gate_statistics import manifest_statistics
     from loss_slam_cli.pipeline.slam_run import resolved_alpha
     from loss_slam_cli.config import SlamConfig
 
-    measured = ClassicEncoder(ClassicParams(**CLASSIC_GATE_STATISTICS["measured_with"])).describe()
+    stats = manifest_statistics("classic")  # models/classic.json, written by bench/latent_gate.py --write-manifest
+    measured = ClassicEncoder(ClassicParams(**stats["measured_with"])).describe()
     other = ClassicEncoder(ClassicParams(load_size=200, stride=8)).describe()
-    assert gate_statistics(measured) is CLASSIC_GATE_STATISTICS and gate_statistics(other) is None
-    alpha = CLASSIC_GATE_STATISTICS["latent"]["alpha"]
+    assert gate_statistics(measured) is stats and gate_statistics(other) is None
+    alpha = stats["latent"]["alpha"]
     assert -1 < alpha < 1 and resolved_alpha(SlamConfig(), {"encoder": measured})[0] == alpha
     assert resolved_alpha(SlamConfig(), {"encoder": other, "source": "segment"})[0] == FALLBACK_ALPHA
     assert resolved_alpha(SlamConfig(), {"source": "oracle"})[0] == FALLBACK_ALPHA

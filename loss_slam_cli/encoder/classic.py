@@ -182,25 +182,6 @@ CLASSIC_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-# measured by bench/latent_gate.py (bench/results/latent_gate.json) through extract + segment at the paper
-# preset on the held-out sim world 4101 (84 keyframes, 320x240); used by [slam] alpha / pixel_sigma /
-# range_sigma = "auto" for classic at these settings (encoder/gate_statistics.py)
-CLASSIC_GATE_STATISTICS: dict[str, Any] = {
-    "encoder": "classic",
-    "measured_with": {"load_size": 350, "stride": 4},
-    "measured_on": "sim world 4101 (84 keyframes at 5 Hz, 3 laps, 20 objects, 320x240), 301 detections",
-    "latent": {
-        "alpha": 0.72,
-        "rule": "min(cosine exceeded by 0.05 of other-looking neighbours = 0.976, cosine keeping 0.9 of re-observations = 0.720)",
-        "false_match_rate_at_alpha": 0.45,
-        "re_observation_cosine": {"q05": 0.674, "q10": 0.720, "q25": 0.831, "q50": 0.916, "q90": 0.983},
-        "other_looking_neighbour_cosine": {"q10": 0.160, "q50": 0.666, "q75": 0.855, "q90": 0.956, "q95": 0.976},
-    },
-    # re-measured on 4101 (161 detections of the current front end, surface points: [segment] centre_points
-    # off), the normal covering 95 % of the deviations (bench/latent_gate.py)
-    "point_noise": {"bearing_sigma_rad": 0.02349, "range_sigma_m": 0.0382, "range_sigma_quadratic": 0.0},
-}
-
 def build_classic(cfg: Any) -> ClassicEncoder:
     from loss_slam_cli.errors import UsageError
 

@@ -385,7 +385,7 @@ class Backend:
 
     def _revive(self, i: int, new: range) -> None:
         gates, lmap = self.params.gates, self._map
-        for r in revivals(self._graph, lmap, new, gates.alpha, gates.geometric_only, self.params.revival):
+        for r in revivals(self._graph, lmap, new, gates, self.params.revival):
             gt = {r.new: self._majority_object(r.new), r.dormant: self._majority_object(r.dormant, self._dormant_obs[r.dormant])}
             for o in self._dormant_obs.pop(r.dormant):
                 self._observations[o].landmark = r.new

@@ -12,7 +12,11 @@ iSAM2 update, against the dormant landmarks within the search radius:
    left out, which can only widen S), D^2 = d^T S^-1 d < chi2.ppf(beta, 3).
 Every dormant landmark that passes both is the same object: it is folded into the new landmark, whose
 detection re-observed it (its detections' factors are re-added on the new landmark, latent sums and counts
-add, and it is confirmed once they hold `confirm_observations` detections).
+add, and it is confirmed once they hold `confirm_observations` detections). Unless the new landmark is where
+the map already holds a confirmed landmark (the same chi-square test on their joint marginal passes): there
+it is more likely another look of that landmark that the latent gate turned away (classic's latents of one
+object vary with the viewpoint) than an object seen once per pass, and reviving would confirm a duplicate;
+it confirms only the usual way.
 """
 
 from __future__ import annotations
@@ -24,8 +28,9 @@ from typing import Iterable
 import numpy as np
 from scipy.stats import chi2
 
+from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key
-from loss_slam_cli.slam.landmark_map import LandmarkMap
+from loss_slam_cli.slam.landmark_map import CONFIRMED, LandmarkMap
 
 
 @dataclass(frozen=True)
@@ -47,20 +52,17 @@ class Revival:
     cosine: float
 
 
-def revivals(
-    graph: IncrementalGraph, lmap: LandmarkMap, new: Iterable[int], alpha: float, geometric_only: bool, params: RevivalParams,
-) -> list[Revival]:
+def revivals(graph: IncrementalGraph, lmap: LandmarkMap, new: Iterable[int], gates: GateParams, params: RevivalParams) -> list[Revival]:
     """(new landmark, dormant landmark) pairs passing both gates; each dormant one at most once, to the new
     landmark it fits best (smallest D^2, ties by ids: deterministic)."""
     found = []
     for j in sorted(new):
         p = graph.point(j)
-        near = lmap.dormant.query(p, params.radius)
-        if geometric_only:
-            near = [(k, float(lmap.latent(j) @ lmap.latent(k))) for k in near]
-        else:
-            near = [(k, c) for k in near if (c := float(lmap.latent(j) @ lmap.latent(k))) > alpha]
-        if not near:
+        ids = lmap.dormant.query(p, params.radius)
+        cos = lmap.latents(ids) @ lmap.latent(j) if ids else np.zeros(0)
+        keep = np.ones(len(ids), dtype=bool) if gates.geometric_only else cos > gates.alpha
+        near = [(k, float(c)) for k, c, ok in zip(ids, cos, keep) if ok]
+        if not near or _on_the_map(graph, lmap, j, p, params):
             continue
         P = graph.marginal_covariance(landmark_key(j))
         for k, cos in near:
@@ -72,3 +74,19 @@ def revivals(
     for r in sorted(found, key=lambda r: (r.d2, r.new, r.dormant)):
         best.setdefault(r.dormant, r)
     return sorted(best.values(), key=lambda r: (r.new, r.dormant))
+
+
+def _on_the_map(graph: IncrementalGraph, lmap: LandmarkMap, j: int, p: np.ndarray, params: RevivalParams) -> bool:
+    """Whether landmark j passes the position gate (joint marginal) with a confirmed landmark near it."""
+    near = [k for k in lmap.grid.query(p, params.radius) if k != j and lmap.records[k].status == CONFIRMED]
+    if not near:
+        return False
+    marginal = graph.joint_marginal([landmark_key(j), *(landmark_key(k) for k in near)])
+    a = landmark_key(j)
+    for k in near:
+        b = landmark_key(k)
+        S = marginal.at(a, a) + marginal.at(b, b) - marginal.at(a, b) - marginal.at(b, a)
+        d = p - graph.point(k)
+        if float(d @ np.linalg.solve(S, d)) < params.d2_max:
+            return True
+    return False
