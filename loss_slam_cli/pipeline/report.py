@@ -103,6 +103,7 @@ def build_report(
         "landmarks": len(result.landmarks),
         "lifecycle": result.lifecycle,
         "merges": {"counts": result.merge_counts, "merged": result.merges},
+        "revivals": result.revivals,
         "factors": result.n_factors,
         "associations": result.association_counts(),
         "da_quality": quality,

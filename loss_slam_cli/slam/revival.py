@@ -13,7 +13,8 @@ iSAM2 update, against the dormant landmarks within the search radius:
 Every dormant landmark that passes both is the same object: it is folded into the new landmark, whose
 detection re-observed it (its detections' factors are re-added on the new landmark, latent sums and counts
 add, and it is confirmed once they hold `confirm_observations` detections). Unless the new landmark is where
-the map already holds a confirmed landmark (the same chi-square test on their joint marginal passes): there
+the map already holds a landmark (tentative or confirmed; the same chi-square test on their joint marginal
+passes): there
 it is more likely another look of that landmark that the latent gate turned away (classic's latents of one
 object vary with the viewpoint) than an object seen once per pass, and reviving would confirm a duplicate;
 it confirms only the usual way.
@@ -30,7 +31,7 @@ from scipy.stats import chi2
 
 from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key
-from loss_slam_cli.slam.landmark_map import CONFIRMED, LandmarkMap
+from loss_slam_cli.slam.landmark_map import LandmarkMap
 
 
 @dataclass(frozen=True)
@@ -77,8 +78,8 @@ def revivals(graph: IncrementalGraph, lmap: LandmarkMap, new: Iterable[int], gat
 
 
 def _on_the_map(graph: IncrementalGraph, lmap: LandmarkMap, j: int, p: np.ndarray, params: RevivalParams) -> bool:
-    """Whether landmark j passes the position gate (joint marginal) with a confirmed landmark near it."""
-    near = [k for k in lmap.grid.query(p, params.radius) if k != j and lmap.records[k].status == CONFIRMED]
+    """Whether landmark j passes the position gate (joint marginal) with a live landmark near it made before it."""
+    near = [k for k in lmap.grid.query(p, params.radius) if k < j and lmap.records[k].live]
     if not near:
         return False
     marginal = graph.joint_marginal([landmark_key(j), *(landmark_key(k) for k in near)])
