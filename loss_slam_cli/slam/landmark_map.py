@@ -37,7 +37,6 @@ class LandmarkRecord:
     retired_at: int | None = None  # keyframe at which it was discarded or merged
     keyframes: set[int] = field(default_factory=set)  # keyframes whose detections were assigned to it
     retired_stamp: float | None = None  # s, when it was discarded (dormant until revive_window after it)
-    revived_into: int | None = None  # the new landmark a dormant one was folded into
 
     @property
     def live(self) -> bool:
@@ -128,7 +127,7 @@ class LandmarkMap:
             a.status = CONFIRMED
             self.tentative.discard(keep)
         self._wake(dormant)
-        b.status, b.merged_into, b.revived_into = MERGED, keep, keep
+        b.status, b.merged_into = MERGED, keep
 
     def merge(self, keep: int, gone: int, keyframe: int) -> None:
         """Fold landmark `gone` into `keep`: latent sums and counts add; `keep` is confirmed if either was or

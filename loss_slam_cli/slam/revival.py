@@ -14,10 +14,9 @@ Every dormant landmark that passes both is the same object: it is folded into th
 detection re-observed it (its detections' factors are re-added on the new landmark, latent sums and counts
 add, and it is confirmed once they hold `confirm_observations` detections). Unless the new landmark is where
 the map already holds a landmark (tentative or confirmed; the same chi-square test on their joint marginal
-passes): there
-it is more likely another look of that landmark that the latent gate turned away (classic's latents of one
-object vary with the viewpoint) than an object seen once per pass, and reviving would confirm a duplicate;
-it confirms only the usual way.
+passes): there it is more likely another look of that landmark that the latent gate turned away (classic's
+latents of one object vary with the viewpoint) than an object seen once per pass, and reviving would confirm
+a duplicate; it confirms only the usual way.
 """
 
 from __future__ import annotations
@@ -66,11 +65,11 @@ def revivals(graph: IncrementalGraph, lmap: LandmarkMap, new: Iterable[int], gat
         if not near or _on_the_map(graph, lmap, j, p, params):
             continue
         P = graph.marginal_covariance(landmark_key(j))
-        for k, cos in near:
+        for k, c in near:
             d = p - lmap.dormant.position(k)
             d2 = float(d @ np.linalg.solve(P + lmap.dormant_covariance[k], d))
             if d2 < params.d2_max:
-                found.append(Revival(j, k, d2, cos))
+                found.append(Revival(j, k, d2, c))
     best: dict[int, Revival] = {}
     for r in sorted(found, key=lambda r: (r.d2, r.new, r.dormant)):
         best.setdefault(r.dormant, r)
