@@ -1,9 +1,10 @@
 """One frame of the paper's Algorithm 1: dense features -> open-set object detections.
 
 cluster (faiss k-means, elbow) -> saliency vote -> per salient cluster: mask at load size, erosion +
-GrabCut, connected components, filters -> per instance: latent = its cluster's centroid, 3-D point from
-depth; instances that are a piece of the floor or a wall are dropped (segment/surface_rules.py, presets
-`paper` and `fast`). Pure: no files, no global state beyond the seeded RNGs.
+GrabCut, connected components, filters -> masks grown over several objects and the room between them cut
+into their objects (segment/mask_split.py) -> per instance: latent = its cluster's centroid, 3-D point from
+depth; instances that are a piece of the floor or a wall are dropped (segment/surface_rules.py); the cut
+and the drop in presets `paper` and `fast`. Pure: no files, no global state beyond the seeded RNGs.
 """
 
 from __future__ import annotations
@@ -20,11 +21,12 @@ from loss_slam_cli.errors import InputError
 from loss_slam_cli.segment.cluster import Clustering, cluster_descriptors, kmeans_for
 from loss_slam_cli.segment.instances import ComponentCounts, Instance, drop_duplicates, refine_clusters, split_components
 from loss_slam_cli.segment.lift import lift_mask
+from loss_slam_cli.segment.mask_split import SplitCounts, split_mixed
 from loss_slam_cli.segment.resample import grid_to_image, resize_rgb
 from loss_slam_cli.segment.presets import region_rules
 from loss_slam_cli.segment.saliency_vote import cluster_saliency, salient_clusters
 from loss_slam_cli.segment.size_rules import size_rules
-from loss_slam_cli.segment.surface_rules import fit_surface, is_room_surface, surface_rules
+from loss_slam_cli.segment.surface_rules import SurfaceRules, fit_surface, is_room_surface, surface_rules
 
 
 @dataclass
@@ -42,6 +44,7 @@ class OpenSetDebug:
     counts: ComponentCounts = field(default_factory=ComponentCounts)
     dropped_no_depth: int = 0
     dropped_surface: int = 0  # instances that were a piece of the floor or a wall
+    split: SplitCounts = field(default_factory=SplitCounts)  # masks over several objects, cut (mask_split.py)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -55,6 +58,8 @@ class OpenSetDebug:
             "dropped_duplicate": self.counts.dropped_duplicate,
             "dropped_no_depth": self.dropped_no_depth,
             "dropped_surface": self.dropped_surface,
+            "split_masks": self.split.masks,
+            "split_parts": self.split.parts,
         }
 
 
@@ -115,10 +120,14 @@ def segment_frame(
         instances, counts = split_components(refined, c, rules.min_area, cfg.drop_border)
         debug.counts.add(counts)
         candidates += instances
+    surface = surface_rules(cfg.preset)
+    if region.mask_split is not None:
+        candidates, debug.split = split_mixed(candidates, depth, K, rgb.shape[:2], rules.min_area, rules.erosion_kernel,
+                                              region.mask_split, surface or SurfaceRules(), cfg.seed)
+        debug.counts.kept += debug.split.parts - debug.split.masks
     if region.duplicate_iou > 0:
         candidates, debug.counts.dropped_duplicate = drop_duplicates(candidates, region.duplicate_iou)
         debug.counts.kept -= debug.counts.dropped_duplicate
-    surface = surface_rules(cfg.preset)
     detections: list[Detection] = []
     for inst in candidates:
         lifted = lift_mask(inst.mask, depth, K, rgb.shape[:2], rules.erosion_kernel)

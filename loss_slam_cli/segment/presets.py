@@ -14,6 +14,7 @@ from typing import Any
 from loss_slam_cli.config import SegmentConfig
 from loss_slam_cli.errors import UsageError
 from loss_slam_cli.segment.cluster import ELBOW_PICKS
+from loss_slam_cli.segment.mask_split import MaskSplitRules
 
 PRESETS: dict[str, dict[str, Any]] = {
     "authors": {},  # exactly the authors' code: one whole-image GrabCut per salient cluster
@@ -31,18 +32,23 @@ class RegionRules:
     grabcut_max_pixels: GrabCut's working size, pixels of one candidate's region (0 = load size);
     grow_into_salient: the other salient clusters are never background seeds, so an object that k-means
     split over several clusters (one per colour of its texture) can be recovered whole from any of them;
-    duplicate_iou: an instance overlapping a larger one by this IoU is the same object and dropped (0 = off).
+    duplicate_iou: an instance overlapping a larger one by this IoU is the same object and dropped (0 = off);
+    mask_split: a mask grown over several objects and the room between them is cut into its objects
+    (segment/mask_split.py; None = off).
     """
 
     grabcut_max_pixels: int = 0
     grow_into_salient: bool = False
     duplicate_iou: float = 0.0
+    mask_split: MaskSplitRules | None = None
 
 
 REGION_RULES: dict[str, RegionRules] = {
     "authors": RegionRules(),
-    "paper": RegionRules(grabcut_max_pixels=8192, grow_into_salient=True, duplicate_iou=0.5),
-    "fast": RegionRules(grabcut_max_pixels=4096, grow_into_salient=True, duplicate_iou=0.5),
+    "paper": RegionRules(grabcut_max_pixels=8192, grow_into_salient=True, duplicate_iou=0.5,
+                         mask_split=MaskSplitRules()),
+    "fast": RegionRules(grabcut_max_pixels=4096, grow_into_salient=True, duplicate_iou=0.5,
+                        mask_split=MaskSplitRules()),
 }
 
 

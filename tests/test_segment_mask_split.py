@@ -1,0 +1,113 @@
+"""A mask grown over two objects and the floor between them is cut into the two objects
+(segment/mask_split.py), on the sim's rendered RGB-D (Kinect-like depth, photographed room surfaces); a mask
+of one object stays one instance."""
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+
+import loss_slam_cli.segment.open_set as open_set
+import loss_slam_cli.sim.render as sim
+from loss_slam_cli.config import SegmentConfig
+from loss_slam_cli.segment.instances import Instance
+from loss_slam_cli.segment.mask_split import MaskSplitRules, split_mask
+from loss_slam_cli.segment.open_set import segment_frame
+from loss_slam_cli.segment.oracle_features import oracle_features
+from loss_slam_cli.segment.presets import apply_preset, region_rules
+from loss_slam_cli.segment.resample import resize_nearest
+from loss_slam_cli.segment.surface_rules import SurfaceRules
+from loss_slam_cli.sim.path import loop_trajectory
+from loss_slam_cli.sim.world import make_world
+
+WIDTH, HEIGHT = 320, 240
+LOAD = (350, 467)
+LEFT, RIGHT = 16, 17  # two objects side by side on the floor, ~30 px of floor between them in this view
+MIXED = 990  # the id of the region that covers both and the floor between
+
+
+@pytest.fixture(scope="module")
+def view():
+    """World 7 with photographed room surfaces, keyframe 18 of a 20-frame loop."""
+    world = make_world(7, room_texture="photo")
+    K = sim.default_intrinsics(WIDTH, HEIGHT)
+    pose = loop_trajectory(20, loops=1).poses()[18]
+    rgb, depth, ids = sim.render(world, pose, K, WIDTH, HEIGHT, np.random.default_rng(4))
+    return rgb, depth, ids.astype(np.int64), K
+
+
+def _hull(mask: np.ndarray) -> np.ndarray:
+    ys, xs = np.nonzero(mask)
+    hull = cv2.convexHull(np.stack([xs, ys], axis=1).astype(np.int32))
+    out = np.zeros(mask.shape, np.uint8)
+    cv2.fillConvexPoly(out, hull, 1)
+    return out.astype(bool)
+
+
+def _found(rgb, depth, ids, K, regions, cfg):
+    """The object ids of the lifted instances (each its majority id in `ids`) and their purity."""
+    dets, debug = segment_frame(rgb, depth, K, oracle_features(regions, load_shape=LOAD, seed=3), cfg)
+    masks = [resize_nearest(i.mask, ids.shape) for i, ok in zip(debug.instances, debug.lifted) if ok]
+    assert len(masks) == len(dets)
+    out = []
+    for m in masks:
+        counts = np.bincount(ids[m].ravel())
+        out.append((int(counts.argmax()), float(counts.max() / counts.sum())))
+    return out, debug
+
+
+def test_the_view_has_two_objects_with_floor_between(view):
+    rgb, depth, ids, K = view
+    both = _hull((ids == LEFT) | (ids == RIGHT))
+    assert (ids[both] == 0).mean() > 0.15  # the region holds room surface between the two objects
+    assert (ids == LEFT).sum() > 1500 and (ids == RIGHT).sum() > 1000
+
+
+def test_a_mask_over_two_objects_and_the_floor_becomes_the_two_objects(view, monkeypatch):
+    """One salient region over both objects and the floor between them: without the cut it is one instance
+    over both (its point between them); with it (the `paper` preset) the two objects, each pure."""
+    rgb, depth, ids, K = view
+    both = _hull((ids == LEFT) | (ids == RIGHT))
+    regions = np.where(both, MIXED, ids)
+    cfg = apply_preset(SegmentConfig())
+    found, debug = _found(rgb, depth, ids, K, regions, cfg)
+    mine = sorted((g, p) for g, p in found if g in (LEFT, RIGHT, 0))
+    assert [g for g, _ in mine] == [LEFT, RIGHT], found
+    assert all(p >= 0.75 for _, p in mine), mine  # without the cut: one instance, about half of it one object
+    assert debug.split.masks >= 1 and debug.split.parts >= 2
+    assert debug.summary()["split_masks"] == debug.split.masks
+
+    paper = region_rules("paper")
+    monkeypatch.setattr(open_set, "region_rules", lambda preset: dataclasses.replace(paper, mask_split=None))
+    whole, debug = _found(rgb, depth, ids, K, regions, cfg)
+    assert debug.split.masks == 0
+    over_both = [(g, p) for g, p in whole if g in (LEFT, RIGHT) and p < 0.7]
+    assert len(over_both) == 1 and len([g for g, _ in whole if g in (LEFT, RIGHT)]) == 1, whole
+
+
+def test_one_object_with_floor_around_it_stays_one_instance(view):
+    rgb, depth, ids, K = view
+    grown = cv2.dilate((ids == LEFT).astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
+    regions = np.where(grown, MIXED, ids)
+    found, _ = _found(rgb, depth, ids, K, regions, apply_preset(SegmentConfig()))
+    assert [g for g, _ in found].count(LEFT) == 1, found
+    assert not [g for g, _ in found if g == 0], found
+
+
+def test_a_single_object_mask_is_not_cut_and_the_cut_is_deterministic(view):
+    rgb, depth, ids, K = view
+    rules, surface = MaskSplitRules(), SurfaceRules()
+
+    def instance(mask):
+        m = resize_nearest(mask, LOAD)
+        ys, xs = np.nonzero(m)
+        return Instance(m, 0, int(m.sum()), (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1))
+
+    for g in (LEFT, RIGHT):
+        assert split_mask(instance(ids == g), depth, K, ids.shape, 470, 7, rules, surface) is None
+    mixed = instance(_hull((ids == LEFT) | (ids == RIGHT)))
+    first = split_mask(mixed, depth, K, ids.shape, 470, 7, rules, surface)
+    again = split_mask(mixed, depth, K, ids.shape, 470, 7, rules, surface)
+    assert first is not None and len(first) == 2
+    assert all(np.array_equal(a.mask, b.mask) and a.bbox == b.bbox for a, b in zip(first, again))
