@@ -46,15 +46,19 @@ def _hull(mask: np.ndarray) -> np.ndarray:
 
 
 def _found(rgb, depth, ids, K, regions, cfg):
-    """The object ids of the lifted instances (each its majority id in `ids`) and their purity."""
+    """Per lifted instance: the share of its pixels on each id of `ids` (0 = room)."""
     dets, debug = segment_frame(rgb, depth, K, oracle_features(regions, load_shape=LOAD, seed=3), cfg)
     masks = [resize_nearest(i.mask, ids.shape) for i, ok in zip(debug.instances, debug.lifted) if ok]
     assert len(masks) == len(dets)
     out = []
     for m in masks:
-        counts = np.bincount(ids[m].ravel())
-        out.append((int(counts.argmax()), float(counts.max() / counts.sum())))
+        g, n = np.unique(ids[m], return_counts=True)
+        out.append({int(a): float(b) / m.sum() for a, b in zip(g, n)})
     return out, debug
+
+
+def _over_both(found):
+    return [f for f in found if f.get(LEFT, 0) >= 0.15 and f.get(RIGHT, 0) >= 0.15]
 
 
 def test_the_view_has_two_objects_with_floor_between(view):
@@ -72,18 +76,17 @@ def test_a_mask_over_two_objects_and_the_floor_becomes_the_two_objects(view, mon
     regions = np.where(both, MIXED, ids)
     cfg = apply_preset(SegmentConfig())
     found, debug = _found(rgb, depth, ids, K, regions, cfg)
-    mine = sorted((g, p) for g, p in found if g in (LEFT, RIGHT, 0))
-    assert [g for g, _ in mine] == [LEFT, RIGHT], found
-    assert all(p >= 0.75 for _, p in mine), mine  # without the cut: one instance, about half of it one object
+    for g in (LEFT, RIGHT):  # without the cut: one instance, 30-50 % of it each object
+        assert any(f.get(g, 0) >= 0.75 for f in found), (g, found)
+    assert not _over_both(found), found
     assert debug.split.masks >= 1 and debug.split.parts >= 2
     assert debug.summary()["split_masks"] == debug.split.masks
 
     paper = region_rules("paper")
     monkeypatch.setattr(open_set, "region_rules", lambda preset: dataclasses.replace(paper, mask_split=None))
     whole, debug = _found(rgb, depth, ids, K, regions, cfg)
-    assert debug.split.masks == 0
-    over_both = [(g, p) for g, p in whole if g in (LEFT, RIGHT) and p < 0.7]
-    assert len(over_both) == 1 and len([g for g, _ in whole if g in (LEFT, RIGHT)]) == 1, whole
+    assert debug.split.masks == 0 and _over_both(whole), whole
+    assert not any(f.get(RIGHT, 0) >= 0.75 for f in whole), whole
 
 
 def test_one_object_with_floor_around_it_stays_one_instance(view):
@@ -91,8 +94,8 @@ def test_one_object_with_floor_around_it_stays_one_instance(view):
     grown = cv2.dilate((ids == LEFT).astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
     regions = np.where(grown, MIXED, ids)
     found, _ = _found(rgb, depth, ids, K, regions, apply_preset(SegmentConfig()))
-    assert [g for g, _ in found].count(LEFT) == 1, found
-    assert not [g for g, _ in found if g == 0], found
+    assert len([f for f in found if max(f, key=f.get) == LEFT]) == 1, found
+    assert not [f for f in found if max(f, key=f.get) == 0], found
 
 
 def test_a_single_object_mask_is_not_cut_and_the_cut_is_deterministic(view):

@@ -46,7 +46,7 @@ class MaskSplitRules:
     triples: int = 256  # RANSAC hypotheses per plane
     triple_px: float = 12.0  # a triple's points within this many px of each other (640 x 480, scaled)
     ring_px: float = 8.0  # px at 640 x 480
-    max_points: int = 1500  # points a hypothesis is scored on (a fixed subsample)
+    max_points: int = 1000  # points a hypothesis is scored on (a fixed subsample)
     min_points: int = 60
 
 
@@ -201,10 +201,12 @@ def _best_plane(flat: np.ndarray, left: np.ndarray, shape: tuple[int, int], q: n
     d = np.einsum("ij,ij->i", normals, p0[good])
     flip = d > 0  # the camera's side positive: n . 0 - d > 0
     normals[flip], d[flip] = -normals[flip], -d[flip]
-    signed = q @ normals.T - d  # (probe, hypotheses)
-    on = np.abs(signed) <= tol_q[:, None]
-    behind = (signed < -tol_q[:, None]).mean(axis=0)
-    score = (on & q_left[:, None]).sum(axis=0)
+    signed = q.astype(np.float32) @ normals.T.astype(np.float32) - d.astype(np.float32)  # (probe, hypotheses)
+    tol = tol_q.astype(np.float32)[:, None]
+    behind = np.count_nonzero(signed < -tol, axis=0) / len(q)
+    np.abs(signed, out=signed)
+    on = signed <= tol
+    score = np.count_nonzero(on[q_left], axis=0)
     passing = (behind <= rules.max_behind) & (score >= max(rules.min_plane_share * probe_inside, 3))
     if not passing.any():
         return None
