@@ -114,3 +114,23 @@ def test_a_single_object_mask_is_not_cut_and_the_cut_is_deterministic(view):
     again = split_mask(mixed, depth, K, ids.shape, 470, 7, rules, surface)
     assert first is not None and len(first) == 2
     assert all(np.array_equal(a.mask, b.mask) and a.bbox == b.bbox for a, b in zip(first, again))
+
+
+def test_the_segment_stage_counts_the_cut_masks(view, tmp_path):
+    """Through segment_run (run folder, per-frame cache, detections.jsonl): the report counts the cut masks and
+    their instances, and a cached frame's summary keeps them."""
+    from types import SimpleNamespace
+
+    from segment_helpers import MemorySequence, write_store
+
+    from loss_slam_cli.segment.run import segment_run
+
+    rgb, depth, ids, K = view
+    frame = SimpleNamespace(rgb=rgb, depth=depth, K=K, ids=np.where(_hull((ids == LEFT) | (ids == RIGHT)), MIXED, ids))
+    write_store(tmp_path / "run", [frame], load_shape=LOAD)
+    report = segment_run(tmp_path / "run", "memory", None, SegmentConfig(), progress=False,
+                         sequence=MemorySequence([frame]))
+    assert report.split_masks >= 1 and report.split_parts >= 2 and report.computed == 1
+    again = segment_run(tmp_path / "run", "memory", None, SegmentConfig(), progress=False,
+                        sequence=MemorySequence([frame]))
+    assert again.reused == 1 and (again.split_masks, again.split_parts) == (report.split_masks, report.split_parts)

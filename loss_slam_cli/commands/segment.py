@@ -157,6 +157,8 @@ def register(app: typer.Typer) -> None:
             dropped += f", {report.dropped_small} below {cfg.min_area} px, {report.dropped_border} on the border"
             dropped += f", {report.dropped_surface} floor or wall"
         table.add_row("dropped", dropped)
+        if report.split_masks:
+            table.add_row("split", f"{report.split_masks} masks over several objects -> {report.split_parts} instances")
         if report.seconds:
             table.add_row("time", f"{report.median_seconds:.3f} s/frame (median of the computed frames)")
         table.add_row("detections", str(report.path))

@@ -89,6 +89,8 @@ class SegmentReport:
     dropped_small: int = 0
     dropped_border: int = 0
     dropped_surface: int = 0  # pieces of floor or wall (segment/surface_rules.py)
+    split_masks: int = 0  # masks over several objects and the room, cut (segment/mask_split.py)
+    split_parts: int = 0  # the instances they became
     seconds: list[float] = field(default_factory=list)  # wall time of each computed frame
 
     @property
@@ -230,6 +232,8 @@ def _segment_frames(
             report.dropped_small += int(summary.get("dropped_small", 0))
             report.dropped_border += int(summary.get("dropped_border", 0))
             report.dropped_surface += int(summary.get("dropped_surface", 0))
+            report.split_masks += int(summary.get("split_masks", 0))
+            report.split_parts += int(summary.get("split_parts", 0))
             if finish is not None:
                 fd = finish(fd)
             results[index] = fd
