@@ -26,7 +26,7 @@ from loss_slam_cli.segment.resample import grid_to_image, resize_rgb
 from loss_slam_cli.segment.presets import region_rules
 from loss_slam_cli.segment.saliency_vote import cluster_saliency, salient_clusters
 from loss_slam_cli.segment.size_rules import size_rules
-from loss_slam_cli.segment.surface_rules import SurfaceRules, fit_surface, is_room_surface, surface_rules
+from loss_slam_cli.segment.surface_rules import fit_surface, is_room_surface, surface_rules
 
 
 @dataclass
@@ -121,10 +121,11 @@ def segment_frame(
         debug.counts.add(counts)
         candidates += instances
     surface = surface_rules(cfg.preset)
-    if region.mask_split is not None:
+    if region.mask_split is not None and surface is not None:  # it tells room from objects by the same tolerance
         candidates, debug.split = split_mixed(candidates, depth, K, rgb.shape[:2], rules.min_area, rules.erosion_kernel,
-                                              region.mask_split, surface or SurfaceRules(), cfg.seed)
+                                              region.mask_split, surface, cfg.seed)
         debug.counts.kept += debug.split.parts - debug.split.masks
+        debug.dropped_surface += debug.split.room_only  # a cut mask with nothing left was floor or wall
     if region.duplicate_iou > 0:
         candidates, debug.counts.dropped_duplicate = drop_duplicates(candidates, region.duplicate_iou)
         debug.counts.kept -= debug.counts.dropped_duplicate
