@@ -16,9 +16,9 @@ depth, at the mask's (load) resolution:
    lie behind it (an object's face or top has the floor or a wall behind it somewhere); refitted by least
    squares on its inliers and removed; up to `max_planes` of them;
 3. the rest, without the pixels at a step in depth (twice the tolerance to a neighbour: one object's
-   outline in front of another's), opened by the erosion kernel (cuts the thin seams GrabCut leaves along an object's foot), splits
-   into 4-connected components; those of at least `min_area` are the mask's objects. None left: the mask was
-   room only and goes.
+   outline in front of another's), opened by the erosion kernel (cuts the thin seams GrabCut leaves along an
+   object's foot), splits into 4-connected components; those of at least `min_area` are the mask's objects.
+   None left: the mask was room only and goes.
 A mask without such a plane that the steps do not cut in two stays as it was.
 """
 
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from loss_slam_cli.datasets.intrinsics import rescaled_intrinsics
-from loss_slam_cli.segment.instances import Instance, erode
+from loss_slam_cli.segment.instances import Instance
 from loss_slam_cli.segment.resample import nearest_index
 from loss_slam_cli.segment.size_rules import length_scale
 from loss_slam_cli.segment.surface_rules import SurfaceRules
@@ -52,7 +52,7 @@ class MaskSplitRules:
 
 @dataclass
 class SplitCounts:
-    masks: int = 0  # masks that held room planes and were cut
+    masks: int = 0  # masks cut (room planes inside, or a step in depth across them)
     parts: int = 0  # the instances they became
     room_only: int = 0  # cut masks with nothing left (were room surface)
 
@@ -122,13 +122,11 @@ def _depth_steps(z: np.ndarray, valid: np.ndarray, surface: SurfaceRules) -> np.
     where one object ends in front of another, or of the room."""
     step = np.zeros(z.shape, bool)
     tol = 2.0 * (surface.tolerance + surface.depth_noise * z ** 2)
-    for axis in (0, 1):
-        a = [slice(None)] * 2
-        b = [slice(None)] * 2
-        a[axis], b[axis] = slice(1, None), slice(None, -1)
-        jump = valid[tuple(a)] & valid[tuple(b)] & (np.abs(z[tuple(a)] - z[tuple(b)]) > np.minimum(tol[tuple(a)], tol[tuple(b)]))
-        step[tuple(a)] |= jump
-        step[tuple(b)] |= jump
+    for a, b in (((slice(1, None), slice(None)), (slice(None, -1), slice(None))),  # vertical neighbours
+                 ((slice(None), slice(1, None)), (slice(None), slice(None, -1)))):  # horizontal neighbours
+        jump = valid[a] & valid[b] & (np.abs(z[a] - z[b]) > np.minimum(tol[a], tol[b]))
+        step[a] |= jump
+        step[b] |= jump
     return step
 
 
@@ -167,8 +165,8 @@ def _room_planes(pts: np.ndarray, inside: np.ndarray, around: np.ndarray, reach:
         left = inside.ravel() & ~removed
         if left.sum() < rules.min_points or left.sum() < rules.min_plane_share * total:
             break
-        plane = _best_plane(flat, left, (h, w), q, probe_in & ~removed[probe], tol_q, radius, int(probe_in.sum()), rules,
-                            rng)
+        plane = _best_plane(flat, left, (h, w), q, probe_in & ~removed[probe], tol_q, radius, int(probe_in.sum()),
+                            rules, rng)
         if plane is None:
             break
         n, d = plane
