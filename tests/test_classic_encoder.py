@@ -139,3 +139,65 @@ def test_orientation_shares_are_the_soft_histogram():
     np.add.at(expected, (rows, cols, (lo + 1) % ORIENTATION_BINS), mag * frac)
     expected[:, :, ORIENTATION_BINS] = mag
     np.testing.assert_array_equal(grad, expected)
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 200])
+@pytest.mark.parametrize("percentile", [0.0, 30.0, 50.0, 62.5, 99.99, 100.0])
+def test_border_contrast_is_numpys_percentile_to_the_bit(n, percentile):
+    from loss_slam_cli.encoder.classic import border_contrast
+
+    rng = np.random.default_rng(n)
+    cells = rng.random((2500, 3)).astype(np.float32)
+    cells[:50] = 0.25  # ties
+    border = rng.random((n, 3)).astype(np.float32)
+    border[: n // 2] = 0.25
+    d2 = np.square(cells[:, 0:1] - border[:, 0]) + np.square(cells[:, 1:2] - border[:, 1])
+    d2 += np.square(cells[:, 2:3] - border[:, 2])
+    expected = np.percentile(d2, percentile, axis=1)
+    got = border_contrast(cells, border, percentile, chunk=700)  # chunks of cells, one shorter
+    assert got.dtype == expected.dtype == np.float32
+    assert np.array_equal(got.view(np.uint32), expected.view(np.uint32))
+
+
+def test_unsigned_angle_is_numpys_mod_to_the_bit():
+    from loss_slam_cli.encoder.classic import unsigned_angle
+
+    pi = np.float32(np.pi)
+    edges = [pi, -pi, 0.0, -0.0, np.nextafter(pi, 0), np.nextafter(-pi, 0), np.float32(1e-45), np.float32(-1e-45),
+             np.float32(-1e-8), np.float32(-pi / 2), np.float32(pi / 2)]
+    rng = np.random.default_rng(7)
+    gy, gx = (rng.standard_normal(200_000).astype(np.float32) for _ in range(2))
+    gy[:1000], gx[:1000] = 0.0, -1.0  # arctan2 of (+-0, negative) is +-pi
+    gy[:500] = -0.0
+    theta = np.concatenate([np.array(edges, np.float32), np.arctan2(gy, gx), rng.uniform(-pi, pi, 200_000).astype(np.float32)])
+    expected = np.mod(theta, np.pi)
+    assert np.array_equal(unsigned_angle(theta.copy()).view(np.uint32), expected.view(np.uint32))
+
+
+def test_descriptors_are_the_plain_formula():
+    # features() writes each scale's block in place; it must equal concatenating the parts and scaling them
+    import cv2
+
+    from loss_slam_cli.encoder.classic import ORIENTATION_BINS, pixel_channels
+
+    rgb = (np.random.default_rng(8).random((100, 130, 3)) * 255).astype(np.uint8)
+    p = ClassicParams(load_size=100, stride=4, scale_weights=(1.0, 0.7, 1.3), std_weight=0.8)
+    lab, grad = pixel_channels(rgb, p.chroma_weight)
+    gh, gw = 1 + (100 - 8) // 4, 1 + (130 - 8) // 4
+    rows = np.ix_(np.arange(gh) * 4 + 4, np.arange(gw) * 4 + 4)
+
+    def means(maps, win):
+        return cv2.boxFilter(maps, -1, (win, win), normalize=True, borderType=cv2.BORDER_REFLECT)[rows]
+
+    blocks = []
+    for scale, weight in zip(p.scales, p.scale_weights):
+        mean, g = means(lab, 8 * scale), means(grad, 8 * scale)
+        var = np.maximum(means(lab * lab, 8 * scale) - mean * mean, 0.0)
+        hist = g[:, :, :ORIENTATION_BINS] / np.maximum(g[:, :, :ORIENTATION_BINS].sum(-1, keepdims=True), 1e-6) - 1.0 / ORIENTATION_BINS
+        energy = g[:, :, ORIENTATION_BINS:]
+        block = np.concatenate([mean - np.array([0.5, 0.0, 0.0], np.float32), p.std_weight * np.sqrt(var),
+                                p.gradient_weight * hist * np.minimum(energy * 4.0, 1.0), p.gradient_weight * energy], axis=-1)
+        blocks.append(weight * block)
+    desc = np.concatenate(blocks, axis=-1).astype(np.float32)
+    desc /= np.maximum(np.linalg.norm(desc, axis=-1, keepdims=True), 1e-8)
+    np.testing.assert_array_equal(ClassicEncoder(p).features(rgb).descriptors, desc)

@@ -16,6 +16,7 @@ not cancel itself), plus a little of a smoothed spectral-residual map (Hou & Zha
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -61,32 +62,55 @@ def grid_shape(height: int, width: int, patch: int, stride: int) -> tuple[int, i
     return 1 + (height - patch) // stride, 1 + (width - patch) // stride
 
 
-def _window_means(maps: np.ndarray, window: int, centres_y: np.ndarray, centres_x: np.ndarray) -> np.ndarray:
-    """Mean of each channel of maps (H, W, C) over a window x window box centred at each grid centre."""
-    k = (window, window)
-    pooled = cv2.boxFilter(maps, -1, k, normalize=True, borderType=cv2.BORDER_REFLECT)
+def _window_means(maps: np.ndarray, window: int, rows: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Mean of each channel of maps (H, W, C) over a window x window box centred at each grid centre
+    (rows: np.ix_ of the centres' rows and columns).
+
+    One multi-channel call on purpose: OpenCV's single-channel path sums in another order, and its means
+    differ from these in the last bit at some pixels."""
+    pooled = cv2.boxFilter(maps, -1, (window, window), normalize=True, borderType=cv2.BORDER_REFLECT)
     if pooled.ndim == 2:
         pooled = pooled[:, :, None]
-    return pooled[np.ix_(centres_y, centres_x)]
+    return pooled[rows]
+
+
+def unsigned_angle(theta: np.ndarray) -> np.ndarray:
+    """np.mod(theta, np.pi) of float32 angles from arctan2 (in [-pi, pi] as float32), to the bit and in place:
+    numpy's float remainder is fmod, which is exact and returns theta itself below pi, plus pi where that is
+    negative, and +0 where it is zero (at -pi, pi and -0)."""
+    pi = np.float32(np.pi)
+    theta[(theta == pi) | (theta == 0)] = 0.0
+    np.add(theta, pi, out=theta, where=theta < 0)
+    return theta
 
 
 def pixel_channels(rgb: np.ndarray, chroma_weight: float) -> tuple[np.ndarray, np.ndarray]:
     """Per pixel: weighted Lab (H, W, 3) and gradient channels (H, W, bins + 1): soft orientation
     histogram weighted by magnitude, then the magnitude itself."""
-    lab = cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2Lab) / 100.0
-    lab[:, :, 1:] *= chroma_weight
-    L = lab[:, :, 0]
+    img = rgb.astype(np.float32)
+    img /= 255.0
+    lab = cv2.cvtColor(img, cv2.COLOR_RGB2Lab)
+    lab /= 100.0
+    lab *= np.array([1.0, chroma_weight, chroma_weight], np.float32)  # L times 1: unchanged
+    L = np.ascontiguousarray(lab[:, :, 0])
     gx = cv2.Sobel(L, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(L, cv2.CV_32F, 0, 1, ksize=3)
     mag = np.sqrt(gx * gx + gy * gy)
-    theta = np.mod(np.arctan2(gy, gx), np.pi) / np.pi * ORIENTATION_BINS  # unsigned, in bins
-    lo = np.floor(theta).astype(np.int64) % ORIENTATION_BINS
-    hi = (lo + 1) % ORIENTATION_BINS
-    frac = (theta - np.floor(theta)).astype(np.float32)
+    theta = unsigned_angle(np.arctan2(gy, gx))
+    theta /= np.pi
+    theta *= ORIENTATION_BINS  # in bins
+    floor = np.floor(theta)
+    frac = theta - floor
+    lo = floor.astype(np.int32)
+    lo &= ORIENTATION_BINS - 1  # % bins (a power of two)
+    hi = lo + 1
+    hi &= ORIENTATION_BINS - 1
     grad = np.zeros(L.shape + (ORIENTATION_BINS + 1,), dtype=np.float32)
     # lo != hi at every pixel, so each bin receives one share: writing it is adding it to zero
-    np.put_along_axis(grad, lo[:, :, None], (mag * (1 - frac))[:, :, None], axis=2)
-    np.put_along_axis(grad, hi[:, :, None], (mag * frac)[:, :, None], axis=2)
+    pixel = np.arange(0, grad.size, ORIENTATION_BINS + 1).reshape(L.shape)
+    flat = grad.reshape(-1)
+    flat[pixel + lo] = mag * (1 - frac)
+    flat[pixel + hi] = mag * frac
     grad[:, :, ORIENTATION_BINS] = mag
     return lab, grad
 
@@ -133,25 +157,29 @@ class ClassicEncoder:
         gh, gw = grid_shape(H, W, p.patch_size, p.stride)
         cy = np.arange(gh) * p.stride + p.patch_size // 2
         cx = np.arange(gw) * p.stride + p.patch_size // 2
+        centres = np.ix_(cy, cx)
         lab, grad = pixel_channels(img, p.chroma_weight)
         lab_sq = lab * lab
-        blocks = []
+        block_dim = 15
+        desc = np.empty((gh, gw, block_dim * len(p.scales)), np.float32)
         colour_scale1 = None
-        for scale, weight in zip(p.scales, p.scale_weights):
+        for i, (scale, weight) in enumerate(zip(p.scales, p.scale_weights)):
             win = p.patch_size * scale
-            mean = _window_means(lab, win, cy, cx)
-            var = np.maximum(_window_means(lab_sq, win, cy, cx) - mean * mean, 0.0)
-            g = _window_means(grad, win, cy, cx)
+            mean = _window_means(lab, win, centres)
+            var = np.maximum(_window_means(lab_sq, win, centres) - mean * mean, 0.0)
+            g = _window_means(grad, win, centres)
             total = g[:, :, :ORIENTATION_BINS].sum(-1, keepdims=True)
             hist = g[:, :, :ORIENTATION_BINS] / np.maximum(total, 1e-6) - 1.0 / ORIENTATION_BINS
             energy = g[:, :, ORIENTATION_BINS:]
-            block = np.concatenate(
-                [mean - np.array([0.5, 0.0, 0.0], np.float32), p.std_weight * np.sqrt(var),
-                 p.gradient_weight * hist * np.minimum(energy * 4.0, 1.0), p.gradient_weight * energy], axis=-1)
-            blocks.append(weight * block)
+            # written in place, the same float32 operations as concatenating the parts and scaling the block
+            block = desc[:, :, i * block_dim:(i + 1) * block_dim]
+            np.subtract(mean, np.array([0.5, 0.0, 0.0], np.float32), out=block[:, :, 0:3])
+            np.multiply(p.std_weight, np.sqrt(var), out=block[:, :, 3:6])
+            np.multiply(p.gradient_weight * hist, np.minimum(energy * 4.0, 1.0), out=block[:, :, 6:14])
+            np.multiply(p.gradient_weight, energy, out=block[:, :, 14:15])
+            block *= weight
             if colour_scale1 is None:
                 colour_scale1 = mean
-        desc = np.concatenate(blocks, axis=-1).astype(np.float32)
         desc /= np.maximum(np.linalg.norm(desc, axis=-1, keepdims=True), 1e-8)
         saliency = self.saliency(img, colour_scale1, (gh, gw))
         return DenseFeatures(desc, saliency.astype(np.float32), (H, W), p.patch_size, p.stride)
@@ -160,19 +188,43 @@ class ClassicEncoder:
         p = self.params
         border = np.concatenate([colour[0], colour[-1], colour[1:-1, 0], colour[1:-1, -1]])
         # distance of every cell to every border cell, in Lab; the percentile ignores a minority of border cells
-        flat, border = colour.reshape(-1, 3), np.ascontiguousarray(border[::2].T)
-        # squared distances summed channel by channel (the same float32 additions as a sum over the last axis,
-        # without its (cells, border, 3) temporary); the percentile runs along the border axis of a
-        # (border, cells) view, which numpy's percentile needs first and would otherwise copy into place
-        d2 = np.square(flat[:, 0:1] - border[0])
-        d2 += np.square(flat[:, 1:2] - border[1])
-        d2 += np.square(flat[:, 2:3] - border[2])
-        contrast = np.sqrt(np.percentile(d2.T, p.border_percentile, axis=0, overwrite_input=True)).reshape(grid)
+        contrast = np.sqrt(border_contrast(colour.reshape(-1, 3), border[::2], p.border_percentile)).reshape(grid)
         gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
         spectral = minmax(spectral_residual(gray, grid))
         contrast = minmax(contrast)
         w = p.spectral_weight
         return minmax((1.0 - w) * contrast + w * spectral)
+
+
+def border_contrast(cells: np.ndarray, border: np.ndarray, percentile: float, chunk: int = 1024) -> np.ndarray:
+    """Per cell (N, 3): the `percentile` of its squared distances to the border colours (B, 3), float32, equal
+    to the bit to np.percentile(d2, percentile, axis=1) (method linear, a float percentile) of the (N, B)
+    squared distances summed channel by channel.
+
+    Cheaper than np.percentile, which partitions every row at four places (first, last and the two
+    neighbours of the percentile): one partition at the lower neighbour, the upper one is the least value
+    above it, then numpy's own interpolation (the same float32 operations, a weak float weight). Cells go
+    in chunks whose distances stay in the cache."""
+    n = len(border)
+    virtual = (n - 1) * (percentile / 100)
+    lower = min(math.floor(virtual), n - 1)
+    gamma = virtual - lower
+    border = np.ascontiguousarray(border.T)
+    out = np.empty(len(cells), np.float32)
+    for start in range(0, len(cells), chunk):
+        c = cells[start:start + chunk]
+        d2 = np.square(c[:, 0:1] - border[0])
+        d2 += np.square(c[:, 1:2] - border[1])
+        d2 += np.square(c[:, 2:3] - border[2])
+        d2.partition(lower, axis=1)
+        a = d2[:, lower]
+        if lower == n - 1:
+            out[start:start + chunk] = a
+            continue
+        b = d2[:, lower + 1:].min(axis=1)
+        diff = b - a
+        out[start:start + chunk] = b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma
+    return out
 
 
 # chosen by bench/encoder.py (bench/results/encoder.json)
