@@ -217,3 +217,26 @@ def test_a_report_older_than_the_trajectory_is_not_this_runs(run, tmp_path):
     (copy / "run.json").unlink()
     stale = RunFolder(copy)
     assert stale.report is None and stale.dataset is None and stale.objects is None
+
+
+def test_map_png_is_the_picture_of_matplotlibs_own_layout_and_best_legend(run):
+    # map.png lays the figure out once and pins the legend where loc="best" put it; the pixels must be those
+    # of the figure laid out by matplotlib's constrained-layout engine at every draw
+    import io
+
+    import cv2
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from loss_slam_cli.views.map_png import draw_map, layers_of_run, map_png_bytes, shared_view
+    from loss_slam_cli.views.run_folder import RunFolder
+
+    layers = layers_of_run(RunFolder(run))
+    fig = Figure(figsize=(7.5, 6.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    draw_map(fig.add_subplot(1, 1, 1), layers, shared_view([layers]))
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
+    expected, got = (cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR) for png in (buffer.getvalue(), map_png_bytes(layers)))
+    assert expected.shape == got.shape == (715, 825, 3)
+    assert np.array_equal(expected, got)

@@ -161,12 +161,33 @@ def map_png_bytes(layers: MapLayers, view: MapView | None = None, dpi: int = 110
     from matplotlib.figure import Figure
 
     view = view or shared_view([layers])
-    fig = Figure(figsize=(7.5, 6.5), layout="constrained")
+    fig = Figure(figsize=(7.5, 6.5), dpi=dpi, layout="none")
     FigureCanvasAgg(fig)
-    draw_map(fig.add_subplot(1, 1, 1), layers, view)
+    ax = fig.add_subplot(1, 1, 1)
+    draw_map(ax, layers, view)
+    _lay_out_once(fig, ax)
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=dpi)
     return buffer.getvalue()
+
+
+def _lay_out_once(fig, ax) -> None:
+    """The constrained layout and the legend's best place, each computed once, then fixed.
+
+    A figure with a layout engine is drawn twice by savefig (once to lay it out) and the engine and the
+    legend's search for its best place (every drawn vertex and label against nine boxes) run at each draw:
+    most of the drawing's time. The legend sits inside the axes, so the layout runs without it."""
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    legend = ax.get_legend()
+    legend.set_in_layout(False)
+    ConstrainedLayoutEngine().execute(fig)
+    legend.set_in_layout(True)
+    ax.apply_aspect()  # as the draw will: the box shrinks to equal scales, and the legend's place with it
+    renderer = fig.canvas.get_renderer()
+    box = legend.get_window_extent(renderer)  # placed at its best
+    axes = ax.get_window_extent(renderer)
+    legend.set_loc(((box.x0 - axes.x0) / axes.width, (box.y0 - axes.y0) / axes.height))
 
 
 def write_map_png(
