@@ -88,7 +88,13 @@ def _ellipse(ax, centre: np.ndarray, covariance: np.ndarray) -> None:
     values = np.clip(values, 0.0, None)
     angle = float(np.degrees(np.arctan2(vectors[1, 1], vectors[0, 1])))
     width, height = 2 * ELLIPSE_SCALE * np.sqrt(values[1]), 2 * ELLIPSE_SCALE * np.sqrt(values[0])
-    ax.add_patch(Ellipse(tuple(centre), width, height, angle=angle, fill=False, color="tab:red", lw=0.7))
+    _add(ax, Ellipse(tuple(centre), width, height, angle=angle, fill=False, color="tab:red", lw=0.7))
+
+
+def _add(ax, patch) -> None:
+    """ax.add_patch without its update of the data limits (the view's extent is set, and the limits'
+    update per patch is a tenth of the drawing's time)."""
+    ax.add_artist(patch)
 
 
 def _turn(o, a, b) -> float:
@@ -124,12 +130,12 @@ def draw_map(ax, layers: MapLayers, view: MapView) -> None:
     plane = view.plane
     for obj, corners in layers.objects:
         hull = _footprint(plane.project(corners))
-        ax.add_patch(Polygon(hull, closed=True, fc="0.85", ec="0.35", lw=0.6, zorder=1))
+        _add(ax, Polygon(hull, closed=True, fc="0.85", ec="0.35", lw=0.6, zorder=1))
         top = hull[np.argmax(hull[:, 1])]  # the id above the footprint, clear of the landmark drawn inside
         ax.annotate(str(obj.id), top, xytext=(0, 2), textcoords="offset points", fontsize=6, color="0.25",
                     ha="center", va="bottom", zorder=2)
     if layers.objects:
-        ax.add_patch(Polygon(np.zeros((3, 2)), fc="0.85", ec="0.35", lw=0.6, label=f"ground-truth objects ({len(layers.objects)})"))
+        _add(ax, Polygon(np.zeros((3, 2)), fc="0.85", ec="0.35", lw=0.6, label=f"ground-truth objects ({len(layers.objects)})"))
     if layers.groundtruth is not None:
         _path(ax, plane, layers.groundtruth, color="0.45", lw=1.0, ls="--", label="ground truth", zorder=3)
     if layers.odometry is not None:
