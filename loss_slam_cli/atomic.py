@@ -38,10 +38,12 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
         raise
 
 
-def save_npz_atomic(path: str | Path, **arrays: np.ndarray) -> None:
-    """np.savez (uncompressed) written atomically."""
+def save_npz_atomic(path: str | Path, **arrays: np.ndarray) -> bytes:
+    """np.savez (uncompressed) written atomically; returns the bytes written."""
     import io
 
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    write_bytes_atomic(path, buf.getvalue())
+    data = buf.getvalue()
+    write_bytes_atomic(path, data)
+    return data

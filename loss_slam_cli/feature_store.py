@@ -28,7 +28,7 @@ from loss_slam_cli.atomic import save_npz_atomic, write_text_atomic
 from loss_slam_cli.errors import InputError
 from loss_slam_cli.formats.features import FeatureManifest
 from loss_slam_cli.formats.validation import parse
-from loss_slam_cli.input_files import read_text
+from loss_slam_cli.input_files import note_sha256, read_text
 
 MANIFEST = "manifest.json"
 
@@ -96,8 +96,10 @@ class FeatureStore:
         return sorted(out)
 
     def write(self, f: FrameFeatures) -> None:
-        save_npz_atomic(
-            self.frame_path(f.frame_index),
+        """The frame's file, written atomically; its digest is noted for segment's cache key (note_sha256)."""
+        path = self.frame_path(f.frame_index)
+        data = save_npz_atomic(
+            path,
             descriptors=np.asarray(f.descriptors, dtype=np.float16),
             saliency=np.asarray(f.saliency, dtype=np.float32),
             timestamp=np.float64(f.timestamp),
@@ -106,6 +108,7 @@ class FeatureStore:
             patch_size=np.int64(f.patch_size),
             stride=np.int64(f.stride),
         )
+        note_sha256(path, data)
 
     def is_valid(self, frame_index: int) -> bool:
         try:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import hashlib
+import os
+import threading
 from pathlib import Path
 
 from loss_slam_cli.errors import InputError
@@ -32,8 +34,41 @@ def read_text(path: str | Path, what: str = "file") -> str:
         raise InputError(path, f"cannot read ({exc.strerror or type(exc).__name__})") from None
 
 
+_KNOWN_DIGESTS: dict[str, tuple[tuple[int, ...], str]] = {}  # path -> (its stat when noted, hex sha256)
+_KNOWN_LIMIT = 4096
+_KNOWN_LOCK = threading.Lock()
+
+
+def _stat_signature(path: str) -> tuple[int, ...] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
+
+
+def note_sha256(path: str | Path, data: bytes) -> None:
+    """Remember the sha256 of `data`, which this process has just written to `path`, so that sha256_file(path)
+    does not read and hash it again while the file is the one written (same device, inode, size, modification
+    and change times). The feature store notes each frame file in the encoder's thread; segment's cache key
+    then costs nothing on the thread that segments."""
+    key = os.path.abspath(path)
+    digest = hashlib.sha256(data).hexdigest()
+    signature = _stat_signature(key)
+    if signature is None or signature[2] != len(data):
+        return
+    with _KNOWN_LOCK:
+        if len(_KNOWN_DIGESTS) >= _KNOWN_LIMIT:
+            _KNOWN_DIGESTS.pop(next(iter(_KNOWN_DIGESTS)))
+        _KNOWN_DIGESTS[key] = (signature, digest)
+
+
 def sha256_file(path: str | Path) -> str:
-    """Hex sha256 of a file's bytes, read in 1 MiB chunks."""
+    """Hex sha256 of a file's bytes, read in 1 MiB chunks (or noted by note_sha256 when it wrote them)."""
+    key = os.path.abspath(path)
+    known = _KNOWN_DIGESTS.get(key)
+    if known is not None and _stat_signature(key) == known[0]:
+        return known[1]
     digest = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
