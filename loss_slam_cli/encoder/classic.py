@@ -77,7 +77,8 @@ def _window_means(maps: np.ndarray, window: int, rows: tuple[np.ndarray, np.ndar
 def unsigned_angle(theta: np.ndarray) -> np.ndarray:
     """np.mod(theta, np.pi) of float32 angles from arctan2 (in [-pi, pi] as float32), to the bit and in place:
     numpy's float remainder is fmod, which is exact and returns theta itself below pi, plus pi where that is
-    negative, and +0 where it is zero (at -pi, pi and -0)."""
+    negative, and +0 where it is zero (at -pi, pi and -0). Checked against np.mod on every float32 in
+    [-pi, pi] (2.2e9 values, bitwise) with numpy 2.4."""
     pi = np.float32(np.pi)
     theta[(theta == pi) | (theta == 0)] = 0.0
     np.add(theta, pi, out=theta, where=theta < 0)
