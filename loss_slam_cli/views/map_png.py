@@ -88,7 +88,13 @@ def _ellipse(ax, centre: np.ndarray, covariance: np.ndarray) -> None:
     values = np.clip(values, 0.0, None)
     angle = float(np.degrees(np.arctan2(vectors[1, 1], vectors[0, 1])))
     width, height = 2 * ELLIPSE_SCALE * np.sqrt(values[1]), 2 * ELLIPSE_SCALE * np.sqrt(values[0])
-    ax.add_patch(Ellipse(tuple(centre), width, height, angle=angle, fill=False, color="tab:red", lw=0.7))
+    _add(ax, Ellipse(tuple(centre), width, height, angle=angle, fill=False, color="tab:red", lw=0.7))
+
+
+def _add(ax, patch) -> None:
+    """ax.add_patch without its update of the data limits (the view's extent is set, and the limits'
+    update per patch is a tenth of the drawing's time)."""
+    ax.add_artist(patch)
 
 
 def _turn(o, a, b) -> float:
@@ -124,12 +130,12 @@ def draw_map(ax, layers: MapLayers, view: MapView) -> None:
     plane = view.plane
     for obj, corners in layers.objects:
         hull = _footprint(plane.project(corners))
-        ax.add_patch(Polygon(hull, closed=True, fc="0.85", ec="0.35", lw=0.6, zorder=1))
+        _add(ax, Polygon(hull, closed=True, fc="0.85", ec="0.35", lw=0.6, zorder=1))
         top = hull[np.argmax(hull[:, 1])]  # the id above the footprint, clear of the landmark drawn inside
         ax.annotate(str(obj.id), top, xytext=(0, 2), textcoords="offset points", fontsize=6, color="0.25",
                     ha="center", va="bottom", zorder=2)
     if layers.objects:
-        ax.add_patch(Polygon(np.zeros((3, 2)), fc="0.85", ec="0.35", lw=0.6, label=f"ground-truth objects ({len(layers.objects)})"))
+        _add(ax, Polygon(np.zeros((3, 2)), fc="0.85", ec="0.35", lw=0.6, label=f"ground-truth objects ({len(layers.objects)})"))
     if layers.groundtruth is not None:
         _path(ax, plane, layers.groundtruth, color="0.45", lw=1.0, ls="--", label="ground truth", zorder=3)
     if layers.odometry is not None:
@@ -161,12 +167,33 @@ def map_png_bytes(layers: MapLayers, view: MapView | None = None, dpi: int = 110
     from matplotlib.figure import Figure
 
     view = view or shared_view([layers])
-    fig = Figure(figsize=(7.5, 6.5), layout="constrained")
+    fig = Figure(figsize=(7.5, 6.5), dpi=dpi, layout="none")
     FigureCanvasAgg(fig)
-    draw_map(fig.add_subplot(1, 1, 1), layers, view)
+    ax = fig.add_subplot(1, 1, 1)
+    draw_map(ax, layers, view)
+    _lay_out_once(fig, ax)
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=dpi)
     return buffer.getvalue()
+
+
+def _lay_out_once(fig, ax) -> None:
+    """The constrained layout and the legend's best place, each computed once, then fixed.
+
+    A figure with a layout engine is drawn twice by savefig (once to lay it out) and the engine and the
+    legend's search for its best place (every drawn vertex and label against nine boxes) run at each draw:
+    most of the drawing's time. The legend sits inside the axes, so the layout runs without it."""
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    legend = ax.get_legend()
+    legend.set_in_layout(False)
+    ConstrainedLayoutEngine().execute(fig)
+    legend.set_in_layout(True)
+    ax.apply_aspect()  # as the draw will: the box shrinks to equal scales, and the legend's place with it
+    renderer = fig.canvas.get_renderer()
+    box = legend.get_window_extent(renderer)  # placed at its best
+    axes = ax.get_window_extent(renderer)
+    legend.set_loc(((box.x0 - axes.x0) / axes.width, (box.y0 - axes.y0) / axes.height))
 
 
 def write_map_png(
