@@ -136,6 +136,7 @@ class SlamConfig:
     merge_every: int = 5  # keyframes between duplicate checks
     merge_max_co_observed: float = 0.5  # pairs seen side by side in more of their keyframes are two objects
     merge_part_extent: float = 0.25  # m; closer pairs that pass the latent gate need not pass the position gate
+    merge_coincident_extent: float = 0.05  # m; closer pairs never seen side by side need not pass the latent gate
     map_png: bool = True
     # real-time replay of the streamed front end (pipeline/realtime.py): keyframes offered at the recording's
     # pace times realtime_rate; at most realtime_queue wait, a newer one replaces the oldest (which is skipped)

@@ -21,11 +21,11 @@ def test_a_viewpoint_duplicate_is_merged_in_the_graph_and_the_map(backend):
     odometry = noisy_odometry(gt, 2, seed=0)
     apart = run(dets, odometry, backend, merge=False)
     assert len(apart.landmarks) == 2  # the duplicate exists without merging
-    result = run(dets, odometry, backend)
+    result = run(dets, odometry, backend, merge_coincident_extent=0.0)  # the latent path (coincident: below)
     assert len(result.landmarks) == 1 and result.lifecycle["merged"] == 1
     (merge,) = result.merges
     survivor = result.landmarks[0]
-    # merged once the in-between views pulled the latents together: the latent gate is never waived
+    # merged once the in-between views pulled the latents together: the latent gate passed
     assert survivor.id == merge["kept"] and merge["merged"] != merge["kept"] and merge["cosine"] > 0.8
     # every detection now sits on the survivor, in the map and in the graph (no factor on the merged key)
     n_detections = sum(len(f.objects) for f in dets)
@@ -39,7 +39,7 @@ def test_a_viewpoint_duplicate_is_merged_in_the_graph_and_the_map(backend):
 
 def test_merging_rebuilds_the_mixtures_that_named_the_duplicate():
     gt, dets = viewpoint_world()
-    result = run(dets, noisy_odometry(gt, 2, seed=0), "em")
+    result = run(dets, noisy_odometry(gt, 2, seed=0), "em", merge_coincident_extent=0.0)
     assert result.association_counts()["mixture"] > 0  # in-between views were ambiguous between the two
     gone = result.merges[0]["merged"]
     mixtures = [o for o in result.observations if o.kind == "mixture"]
@@ -67,3 +67,33 @@ def test_objects_seen_side_by_side_are_never_merged():
     result = run(dets, noisy_odometry(gt, 2, seed=0), "em", pixel_sigma=10.0)
     assert len(result.landmarks) == 2 and result.merges == []
     assert result.merge_counts["rejected_co_observed"] > 0
+
+
+def test_one_place_never_seen_twice_at_once_is_one_object_whatever_its_look():
+    # one object whose look jumps at keyframe 30 to a latent far under the latent gate (cos 0.3) and never comes
+    # back: a second landmark at the same place, never in view beside the first; within the coincident extent
+    # it merges without the latent test, and a look-alike elsewhere still needs it
+    u, w, _ = view_latents(0.3)
+    gt, dets = corridor([obj(1, 1, 1.0, 2.5)], 60, step=0.05)
+    dets = restyle(dets, lambda k, d: u if k < 30 else w)
+    odometry = noisy_odometry(gt, 2, seed=0)
+    strict = run(dets, odometry, "em", merge_coincident_extent=0.0)
+    assert len(strict.landmarks) == 2 and strict.merges == []
+    assert strict.merge_counts["rejected_latent"] > 0
+    result = run(dets, odometry, "em")
+    # each new look that the merged landmark's mean latent turns away is merged again: one landmark at the end
+    assert len(result.landmarks) == 1 and result.lifecycle["merged"] >= 1 and result.merges[0]["cosine"] < 0.5
+    assert all(m["gt_object_kept"] == m["gt_object_merged"] == 1 for m in result.merges)
+    assert landmark_of(result, 1) == {result.landmarks[0].id}
+
+
+def test_different_looks_a_hand_apart_stay_two():
+    # two objects 0.2 m apart (beyond the coincident extent, within the part extent), never in view together,
+    # with latents under the gate: the latent test still keeps them apart
+    u, w, _ = view_latents(0.3)
+    A, B = obj(1, 1, 1.0, 2.5), obj(2, 2, 1.2, 2.5)
+    gt, dets = corridor([A, B], 60, step=0.05, visible=lambda i, o: (o.id == 1) == (i < 30))
+    dets = restyle(dets, lambda k, d: u if d.gt_object_id == 1 else w)
+    result = run(dets, noisy_odometry(gt, 2, seed=0), "em")
+    assert len(result.landmarks) == 2 and result.merges == []
+    assert landmark_of(result, 1).isdisjoint(landmark_of(result, 2))

@@ -88,9 +88,11 @@ class SlamParams:
             raise UsageError("[slam] confirm_observations must be >= 1 and confirm_window >= 0 s, "
                              f"got {self.confirm_observations} and {self.confirm_window}")
         m = self.merge
-        if not 0.0 < m.beta < 1.0 or m.every < 1 or not 0.0 <= m.max_co_observed <= 1.0 or not m.part_extent >= 0:
+        if (not 0.0 < m.beta < 1.0 or m.every < 1 or not 0.0 <= m.max_co_observed <= 1.0 or not m.part_extent >= 0
+                or not m.coincident_extent >= 0):
             raise UsageError("[slam] merge_beta must be in (0, 1), merge_every >= 1, merge_max_co_observed in [0, 1] "
-                             f"and merge_part_extent >= 0 m, got {m.beta}, {m.every}, {m.max_co_observed}, {m.part_extent}")
+                             "and merge_part_extent, merge_coincident_extent >= 0 m, "
+                             f"got {m.beta}, {m.every}, {m.max_co_observed}, {m.part_extent}, {m.coincident_extent}")
         if not self.revival.window >= 0:
             raise UsageError(f"[slam] revive_window must be >= 0 s, got {self.revival.window}")
 

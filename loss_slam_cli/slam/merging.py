@@ -14,9 +14,12 @@ it is confirmed or discarded first)
 Parts of one object: two landmarks within `part_extent` of each other (a part of a small object) that pass
 test 2 need not pass test 3. A detection is the centroid of the object's visible surface, which moves with the
 viewpoint by up to the object's radius: a copy made from another side fails test 3 (its marginal knows
-nothing of that bias) though it agrees in latent. Test 2 is never waived: two close objects that look
-different stay two (what the open-set map has over a geometric one), and test 0 still keeps apart two objects
-seen side by side, however close.
+nothing of that bias) though it agrees in latent. Test 2 is waived only for a coincident pair: within
+`coincident_extent` of each other, never seen side by side (test 0 with a share of 0) and passing test 3: two
+objects cannot stand in one place without ever being seen together, so it is one object whose latent differs
+with the view (the classic encoder's latents of one object vary with the viewpoint). Otherwise two close
+objects that look different stay two (what the open-set map has over a geometric one), and test 0 still keeps
+apart two objects seen side by side, however close.
 Landmarks seen from the same poses are strongly correlated, so S is small and the gate is strict for
 them; two copies of one object made far apart in time (drift between them) have a large S.
 Only pairs with at least one landmark observed since the last check are tested, so the cost of a check
@@ -44,6 +47,7 @@ class MergeParams:
     every: int = 5  # keyframes between checks
     max_co_observed: float = 0.5  # share of keyframes with both landmarks seen, above which they are two objects
     part_extent: float = 0.25  # m: closer landmarks that pass the latent test need not pass the position test
+    coincident_extent: float = 0.05  # m: closer landmarks never seen side by side need not pass the latent test
 
     @cached_property
     def d2_max(self) -> float:
@@ -88,19 +92,21 @@ def merge_candidates(
     kept = []
     for a, b in sorted(pairs):
         ka, kb = lmap.records[a].keyframes, lmap.records[b].keyframes
-        if len(ka & kb) > params.max_co_observed * min(len(ka), len(kb)):
+        shared = len(ka & kb)
+        if shared > params.max_co_observed * min(len(ka), len(kb)):
             counts.rejected_co_observed += 1
             continue
         cos = float(lmap.latent(a) @ lmap.latent(b))
+        distance = float(np.linalg.norm(graph.point(a) - graph.point(b)))
         latent_ok = geometric_only or cos > alpha
-        part = float(np.linalg.norm(graph.point(a) - graph.point(b))) <= params.part_extent
-        if latent_ok:
-            kept.append((a, b, cos, part))
+        coincident = shared == 0 and distance <= params.coincident_extent
+        if latent_ok or coincident:
+            kept.append((a, b, cos, latent_ok and distance <= params.part_extent))
         else:
             counts.rejected_latent += 1
     if not kept:
         return []
-    ids = sorted({j for a, b, _, _ in kept for j in (a, b)})
+    ids = sorted({j for a, b, *_ in kept for j in (a, b)})
     marginal = graph.joint_marginal([landmark_key(j) for j in ids])
     out = []
     for a, b, cos, part in kept:
