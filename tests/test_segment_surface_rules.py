@@ -143,35 +143,15 @@ def test_the_segment_stage_counts_room_surfaces_and_caches_under_the_rule(view, 
 
 def _whole_image_fit(mask, depth, K, image_shape, erosion_kernel, rules):
     """fit_surface as it was written first: resampling, erosion and dilation on the whole depth image."""
-    import cv2
-
     from loss_slam_cli.datasets.intrinsics import rescaled_intrinsics
-    from loss_slam_cli.segment.instances import erode
     from loss_slam_cli.segment.size_rules import length_scale
-    from loss_slam_cli.segment.surface_rules import _PAPER_IMAGE, _plane, _points
+    from loss_slam_cli.segment.surface_rules import _PAPER_IMAGE, fit_at_depth
 
     dshape = depth.shape[:2]
-    at_depth = resize_nearest(mask, dshape)
-    core = erode(at_depth, max(int(round(erosion_kernel * dshape[0] / mask.shape[0])), 1))
-    core = core if core.any() else at_depth
+    kernel = max(int(round(erosion_kernel * dshape[0] / mask.shape[0])), 1)
     width = max(int(round(rules.ring_px * length_scale(dshape, _PAPER_IMAGE))), 1)
-    square = np.ones((2 * width + 1, 2 * width + 1), np.uint8)
-    ring = cv2.dilate(at_depth.astype(np.uint8), square).astype(bool) & ~at_depth
     Kd = rescaled_intrinsics(K, dshape[1] / image_shape[1], dshape[0] / image_shape[0])
-    inside, around = _points(depth, Kd, core), _points(depth, Kd, ring)
-    if len(inside) < max(rules.min_points, 3) or len(around) < rules.min_points:
-        return (len(inside), len(around))
-    n, d = _plane(inside)
-    tol_in = rules.tolerance + rules.depth_noise * inside[:, 2] ** 2
-    on = np.abs(inside @ n - d) <= tol_in
-    if on.sum() >= 3:
-        n, d = _plane(inside[on])
-        on = np.abs(inside @ n - d) <= tol_in
-    n, d = (-n, -d) if d > 0 else (n, d)
-    signed = around @ n - d
-    tol_out = rules.tolerance + rules.depth_noise * around[:, 2] ** 2
-    return (float(on.mean()), float((np.abs(signed) <= tol_out).mean()), float((signed < -tol_out).mean()),
-            len(inside), len(around))
+    return fit_at_depth(resize_nearest(mask, dshape), depth, Kd, (0, 0), kernel, width, rules)
 
 
 @pytest.mark.parametrize("mask_shape", [(240, 320), (175, 233), (480, 640)])
@@ -191,6 +171,4 @@ def test_the_window_gives_the_whole_image_fit(view, mask_shape):
         small = resize_nearest(mask, mask_shape)
         fit = fit_surface(small, depth, K, ids.shape, 5, rules)
         want = _whole_image_fit(small, depth, K, ids.shape, 5, rules)
-        got = dataclasses.astuple(fit) if len(want) == 5 else (fit.points, fit.ring_points)
-        assert got == want
-        assert np.isfinite(fit.planar) == (len(want) == 5)
+        assert np.array_equal(dataclasses.astuple(fit), dataclasses.astuple(want), equal_nan=True)

@@ -32,7 +32,7 @@ from loss_slam_cli.datasets.intrinsics import rescaled_intrinsics
 from loss_slam_cli.segment.instances import Instance
 from loss_slam_cli.segment.resample import nearest_index
 from loss_slam_cli.segment.size_rules import length_scale
-from loss_slam_cli.segment.surface_rules import SurfaceRules
+from loss_slam_cli.segment.surface_rules import SurfaceRules, least_squares_plane
 
 _PAPER_IMAGE = (480, 640)  # the frame size the pixel lengths are pixels of
 
@@ -121,7 +121,7 @@ def _depth_steps(z: np.ndarray, valid: np.ndarray, surface: SurfaceRules) -> np.
     """bool (h, w): pixels next to a step in depth (to a 4-neighbour, by more than twice the depth tolerance):
     where one object ends in front of another, or of the room."""
     step = np.zeros(z.shape, bool)
-    tol = 2.0 * (surface.tolerance + surface.depth_noise * z ** 2)
+    tol = 2.0 * surface.depth_tolerance(z)
     for a, b in (((slice(1, None), slice(None)), (slice(None, -1), slice(None))),  # vertical neighbours
                  ((slice(None), slice(1, None)), (slice(None), slice(None, -1)))):  # horizontal neighbours
         jump = valid[a] & valid[b] & (np.abs(z[a] - z[b]) > np.minimum(tol[a], tol[b]))
@@ -157,7 +157,7 @@ def _room_planes(pts: np.ndarray, inside: np.ndarray, around: np.ndarray, reach:
     probe = every if every.size <= rules.max_points else rng.choice(every, rules.max_points, replace=False)
     probe_in = inside.ravel()[probe]
     q = flat[probe]
-    tol_q = surface.tolerance + surface.depth_noise * q[:, 2] ** 2
+    tol_q = surface.depth_tolerance(q[:, 2])
     removed = np.zeros(h * w, bool)
     total = int(inside.sum())
     radius = max(int(round(rules.triple_px * reach / max(rules.ring_px, 1e-9))), 2)
@@ -172,7 +172,7 @@ def _room_planes(pts: np.ndarray, inside: np.ndarray, around: np.ndarray, reach:
         n, d = plane
         cand = np.flatnonzero(left)
         p = flat[cand]
-        on = np.abs(p @ n - d) <= surface.tolerance + surface.depth_noise * p[:, 2] ** 2
+        on = np.abs(p @ n - d) <= surface.depth_tolerance(p[:, 2])
         removed[cand[on]] = True
     return removed.reshape(h, w)
 
@@ -221,7 +221,5 @@ def _refit(points: np.ndarray, n: np.ndarray, d: float) -> tuple[np.ndarray, flo
     """Least-squares plane through `points`, its normal on n's side (n, d when too few points)."""
     if len(points) < 3:
         return n, d
-    centre = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
-    m = vt[-1] if vt[-1] @ n >= 0 else -vt[-1]
-    return m, float(m @ centre)
+    m, off = least_squares_plane(points)
+    return (m, off) if m @ n >= 0 else (-m, -off)

@@ -44,6 +44,10 @@ class SurfaceRules:
     ring_px: float = 8.0  # px at 640 x 480
     min_points: int = 30
 
+    def depth_tolerance(self, z: np.ndarray) -> np.ndarray:
+        """m: how far from a plane a point at depth z (m) still lies on it."""
+        return self.tolerance + self.depth_noise * z ** 2
+
 
 @dataclass(frozen=True)
 class SurfaceFit:
@@ -71,7 +75,7 @@ def _points(depth: np.ndarray, K_depth: np.ndarray, region: np.ndarray, origin: 
     return np.stack([x, y, z], axis=1)
 
 
-def _plane(points: np.ndarray) -> tuple[np.ndarray, float]:
+def least_squares_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares plane (unit normal n, offset d with n . p = d) through `points`."""
     centre = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
@@ -101,8 +105,6 @@ def fit_surface(mask: np.ndarray, depth: np.ndarray, K: np.ndarray, image_shape:
     resolution with the image's field of view; K: the colour image's (image_shape) intrinsics. Works on the
     mask's bounding box at the depth image's size grown by the ring (and the erosion): the whole image's
     result, at the cost of the object's size."""
-    import cv2
-
     depth = np.asarray(depth)
     dshape = depth.shape[:2]
     kernel = max(int(round(erosion_kernel * dshape[0] / mask.shape[0])), 1)
@@ -110,26 +112,35 @@ def fit_surface(mask: np.ndarray, depth: np.ndarray, K: np.ndarray, image_shape:
     at_depth, (y0, x0) = _depth_window(mask, dshape, max(kernel, width) + 1)
     if not at_depth.any():
         return SurfaceFit(float("nan"), float("nan"), float("nan"), 0, 0)
+    Kd = rescaled_intrinsics(K, dshape[1] / image_shape[1], dshape[0] / image_shape[0])  # the depth image's K
+    window = depth[y0:y0 + at_depth.shape[0], x0:x0 + at_depth.shape[1]]
+    return fit_at_depth(at_depth, window, Kd, (y0, x0), kernel, width, rules)
+
+
+def fit_at_depth(at_depth: np.ndarray, depth: np.ndarray, K_depth: np.ndarray, origin: tuple[int, int], kernel: int,
+                 ring_width: int, rules: SurfaceRules) -> SurfaceFit:
+    """fit_surface's measurement on a (non-empty) mask at the depth image's resolution: `at_depth` and `depth`
+    are the depth image's window at pixel `origin` (row, col), or the whole image at (0, 0)."""
+    import cv2
+
     core = erode(at_depth, kernel)
     if not core.any():
         core = at_depth
-    grown = cv2.dilate(at_depth.astype(np.uint8), np.ones((2 * width + 1, 2 * width + 1), np.uint8)).astype(bool)
-    ring = grown & ~at_depth
-    Kd = rescaled_intrinsics(K, dshape[1] / image_shape[1], dshape[0] / image_shape[0])  # the depth image's K
-    window = depth[y0:y0 + at_depth.shape[0], x0:x0 + at_depth.shape[1]]
-    inside, around = _points(window, Kd, core, (y0, x0)), _points(window, Kd, ring, (y0, x0))
+    square = np.ones((2 * ring_width + 1, 2 * ring_width + 1), np.uint8)
+    ring = cv2.dilate(at_depth.astype(np.uint8), square).astype(bool) & ~at_depth
+    inside, around = _points(depth, K_depth, core, origin), _points(depth, K_depth, ring, origin)
     if len(inside) < max(rules.min_points, 3) or len(around) < rules.min_points:
         return SurfaceFit(float("nan"), float("nan"), float("nan"), len(inside), len(around))
-    n, d = _plane(inside)
-    tol_in = rules.tolerance + rules.depth_noise * inside[:, 2] ** 2
+    n, d = least_squares_plane(inside)
+    tol_in = rules.depth_tolerance(inside[:, 2])
     on = np.abs(inside @ n - d) <= tol_in
     if on.sum() >= 3:
-        n, d = _plane(inside[on])
+        n, d = least_squares_plane(inside[on])
         on = np.abs(inside @ n - d) <= tol_in
     if d > 0:  # the normal points to the camera's side (n . 0 - d > 0), so n . p - d < 0 is behind the plane
         n, d = -n, -d
     signed = around @ n - d
-    tol_out = rules.tolerance + rules.depth_noise * around[:, 2] ** 2
+    tol_out = rules.depth_tolerance(around[:, 2])
     return SurfaceFit(
         planar=float(on.mean()),
         continued=float((np.abs(signed) <= tol_out).mean()),
