@@ -117,21 +117,21 @@ class LandmarkMap:
     def revive(self, keep: int, dormant: int) -> None:
         """Fold dormant landmark `dormant` into the new landmark `keep`: latent sums and counts add, and `keep`
         is confirmed once the two hold confirm_observations detections (the revival is the re-observation)."""
-        a, b = self.records[keep], self.records[dormant]
-        self._sums[keep] += self._sums[dormant]
-        self._normalise(keep)
-        a.assigned += b.assigned
-        a.keyframes |= b.keyframes
-        a.first_seen, a.first_stamp = min(a.first_seen, b.first_seen), min(a.first_stamp, b.first_stamp)
-        if a.status == TENTATIVE and a.assigned >= self.confirm_observations:
-            a.status = CONFIRMED
-            self.tentative.discard(keep)
+        self._fold(keep, dormant)
         self._wake(dormant)
+        b = self.records[dormant]
         b.status, b.merged_into = MERGED, keep
 
     def merge(self, keep: int, gone: int, keyframe: int) -> None:
         """Fold landmark `gone` into `keep`: latent sums and counts add; `keep` is confirmed if either was or
         the two together have enough detections (both are live, so both are inside their windows)."""
+        self._fold(keep, gone)
+        self._retire(gone, MERGED, keyframe)
+        self.records[gone].merged_into = keep
+
+    def _fold(self, keep: int, gone: int) -> None:
+        """`gone`'s latent sum, detections, keyframes and first sighting added to `keep`'s; `keep` confirmed if
+        `gone` was or the two hold confirm_observations detections."""
         a, b = self.records[keep], self.records[gone]
         self._sums[keep] += self._sums[gone]
         self._normalise(keep)
@@ -141,8 +141,6 @@ class LandmarkMap:
             a.status = CONFIRMED
             self.tentative.discard(keep)
         a.first_seen, a.first_stamp = min(a.first_seen, b.first_seen), min(a.first_stamp, b.first_stamp)
-        self._retire(gone, MERGED, keyframe)
-        b.merged_into = keep
 
     def _retire(self, j: int, status: str, keyframe: int) -> None:
         rec = self.records[j]

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import Iterable
 
+import gtsam
 import numpy as np
 from scipy.stats import chi2
 
@@ -110,15 +111,21 @@ def merge_candidates(
     marginal = graph.joint_marginal([landmark_key(j) for j in ids])
     out = []
     for a, b, cos, part in kept:
-        ka, kb = landmark_key(a), landmark_key(b)
-        S = marginal.at(ka, ka) + marginal.at(kb, kb) - marginal.at(ka, kb) - marginal.at(kb, ka)
-        d = graph.point(a) - graph.point(b)
-        d2 = float(d @ np.linalg.solve(S, d))
+        d2 = pair_d2(graph, marginal, a, b)
         if d2 < params.d2_max or part:
             out.append(MergeCandidate(d2, a, b, cos))
         else:
             counts.rejected_position += 1
     return sorted(out, key=lambda c: (c.d2, c.a, c.b))
+
+
+def pair_d2(graph: IncrementalGraph, marginal: gtsam.JointMarginal, a: int, b: int) -> float:
+    """D^2 of p_a - p_b under its covariance S = Sigma_aa + Sigma_bb - Sigma_ab - Sigma_ba, from a joint
+    marginal that holds both landmarks."""
+    ka, kb = landmark_key(a), landmark_key(b)
+    S = marginal.at(ka, ka) + marginal.at(kb, kb) - marginal.at(ka, kb) - marginal.at(kb, ka)
+    d = graph.point(a) - graph.point(b)
+    return float(d @ np.linalg.solve(S, d))
 
 
 def survivor(lmap: LandmarkMap, a: int, b: int) -> tuple[int, int]:

@@ -31,6 +31,7 @@ from scipy.stats import chi2
 from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key
 from loss_slam_cli.slam.landmark_map import LandmarkMap
+from loss_slam_cli.slam.merging import pair_d2
 
 
 @dataclass(frozen=True)
@@ -82,11 +83,4 @@ def _on_the_map(graph: IncrementalGraph, lmap: LandmarkMap, j: int, p: np.ndarra
     if not near:
         return False
     marginal = graph.joint_marginal([landmark_key(j), *(landmark_key(k) for k in near)])
-    a = landmark_key(j)
-    for k in near:
-        b = landmark_key(k)
-        S = marginal.at(a, a) + marginal.at(b, b) - marginal.at(a, b) - marginal.at(b, a)
-        d = p - graph.point(k)
-        if float(d @ np.linalg.solve(S, d)) < params.d2_max:
-            return True
-    return False
+    return any(pair_d2(graph, marginal, j, k) < params.d2_max for k in near)
