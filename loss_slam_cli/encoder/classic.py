@@ -161,7 +161,8 @@ class ClassicEncoder:
         centres = np.ix_(cy, cx)
         lab, grad = pixel_channels(img, p.chroma_weight)
         lab_sq = lab * lab
-        block_dim = 15
+        hist_end = 6 + ORIENTATION_BINS  # per scale: Lab mean (3), Lab std (3), histogram, gradient energy (1)
+        block_dim = hist_end + 1
         desc = np.empty((gh, gw, block_dim * len(p.scales)), np.float32)
         colour_scale1 = None
         for i, (scale, weight) in enumerate(zip(p.scales, p.scale_weights)):
@@ -176,8 +177,8 @@ class ClassicEncoder:
             block = desc[:, :, i * block_dim:(i + 1) * block_dim]
             np.subtract(mean, np.array([0.5, 0.0, 0.0], np.float32), out=block[:, :, 0:3])
             np.multiply(p.std_weight, np.sqrt(var), out=block[:, :, 3:6])
-            np.multiply(p.gradient_weight * hist, np.minimum(energy * 4.0, 1.0), out=block[:, :, 6:14])
-            np.multiply(p.gradient_weight, energy, out=block[:, :, 14:15])
+            np.multiply(p.gradient_weight * hist, np.minimum(energy * 4.0, 1.0), out=block[:, :, 6:hist_end])
+            np.multiply(p.gradient_weight, energy, out=block[:, :, hist_end:block_dim])
             block *= weight
             if colour_scale1 is None:
                 colour_scale1 = mean
