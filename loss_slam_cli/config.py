@@ -105,6 +105,10 @@ class SlamConfig:
     # cosine-similarity gate on latents; "auto" = from the encoder's measured latent statistics in the
     # detections header (its false-match rate, docs/slam.md), 0.8 for the oracle's latents and unknown encoders
     alpha: float | str = "auto"
+    # where the geometry is unambiguous (no candidate passes both gates, one landmark of the radius is inside the
+    # Mahalanobis gate) a cosine under alpha but over this one does not veto it; "auto" = the 10 % quantile of
+    # other-looking neighbours measured for the encoder, off without a measurement (the oracle's); "off"
+    alpha_unambiguous: float | str = "auto"
     beta: float = 0.99  # chi-square (3 dof) probability of the Mahalanobis gate
     search_radius: float = 1.5  # m, candidate landmarks around the detection's predicted world point
     # landmark measurement noise: bearing pixel_sigma / f (rad), range range_sigma + range_sigma_quadratic * r^2;

@@ -32,7 +32,7 @@ from loss_slam_cli.pipeline.report import build_report
 from loss_slam_cli.progress import StageProgress
 from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.backend import KeyframeEstimate, SlamParams, SlamResult
-from loss_slam_cli.slam.latent_gate import gate_alpha
+from loss_slam_cli.slam.latent_gate import gate_alpha, gate_alpha_unambiguous
 from loss_slam_cli.slam.merging import MergeParams
 from loss_slam_cli.slam.revival import RevivalParams
 from loss_slam_cli.slam.noise_model import MeasurementNoise, measurement_noise
@@ -57,7 +57,8 @@ def slam_params(cfg: SlamConfig, focal_length: float, header: dict[str, Any] | N
     """The back end's parameters from the [slam] section ("auto": from the encoder the detections `header` names)."""
     return SlamParams(
         backend=cfg.backend,
-        gates=GateParams(resolved_alpha(cfg, header)[0], cfg.beta, cfg.search_radius, cfg.geometric_only),
+        gates=GateParams(resolved_alpha(cfg, header)[0], cfg.beta, cfg.search_radius, cfg.geometric_only,
+                         gate_alpha_unambiguous(cfg.alpha_unambiguous, _statistics(header))[0]),
         noise=resolved_noise(cfg, focal_length, header)[0],
         prior_sigma=cfg.prior_sigma,
         relinearize_threshold=cfg.relinearize_threshold,

@@ -57,6 +57,9 @@ class GateParams:
     beta: float
     search_radius: float
     geometric_only: bool = False
+    # a candidate under alpha but over this cosine is accepted where the geometry is unambiguous: no candidate
+    # passes both gates and it is the only one of the radius inside the Mahalanobis gate; None: alpha vetoes
+    alpha_unambiguous: float | None = None
 
     @cached_property
     def d2_max(self) -> float:
@@ -72,6 +75,7 @@ class GateCounts:
     rejected_mahalanobis: int = 0
     accepted: int = 0
     excluded_same_frame: int = 0
+    accepted_unambiguous: int = 0  # of rejected_latent: accepted after all by the unambiguous-geometry rule
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -126,24 +130,30 @@ def gate_frame(
     `trace`, when given, receives one list per detection: every candidate in the radius and its outcome.
     """
     candidates: list[list[int]] = []
+    vetoed: list[list[int]] = []  # under alpha, over alpha_unambiguous: a fallback where the geometry is unambiguous
     traced: list[dict[int, Candidate]] = []
+    floor = None if params.geometric_only else params.alpha_unambiguous
     for det in detections:
         world = np.asarray(pose.transformFrom(np.asarray(det.point, dtype=float)))
         ids = landmarks.grid.query(world, params.search_radius)
         counts.in_radius += len(ids)
         seen = {j: Candidate(j, "accepted") for j in ids}
+        low: list[int] = []
         if ids and not params.geometric_only:
             cos = landmarks.latents(ids) @ np.asarray(det.latent, dtype=float)
             keep = cos > params.alpha
             counts.rejected_latent += int(len(ids) - keep.sum())
             for j, c, k in zip(ids, cos, keep):
                 seen[j].cosine, seen[j].outcome = float(c), ("accepted" if k else "latent")
+            if floor is not None:
+                low = [j for j, c, k in zip(ids, cos, keep) if not k and c > floor]
             ids = [j for j, k in zip(ids, keep) if k]
         candidates.append(ids)
+        vetoed.append(low)
         traced.append(seen)
     if trace is not None:
         trace.extend(list(seen.values()) for seen in traced)
-    union = sorted({j for ids in candidates for j in ids})
+    union = sorted({j for ids in (*candidates, *vetoed) for j in ids})
     if not union:
         return [[] for _ in detections]
     S_xx, S_xl, S_ll = predicted_joint_covariance(graph, previous, delta, step_covariance, union)
@@ -157,24 +167,52 @@ def gate_frame(
         values.insert(landmark_key(j), position)
     d2_max = params.d2_max
     out = []
-    for det, ids, seen in zip(detections, candidates, traced):
+    for det, ids, low, seen in zip(detections, candidates, vetoed, traced):
         hyps = []
         for j in ids:
-            A, b = bearing_range_factor(xk, landmark_key(j), det.bearing, det.range, noise).linearize(values).jacobian()
-            Ax, Al = A[:, :6], A[:, 6:]
-            AxS = Ax @ S_xl[j] @ Al.T
-            C = Ax @ S_xx @ Ax.T + AxS + AxS.T + Al @ S_ll[j] @ Al.T + np.eye(3)
-            d2 = float(b @ np.linalg.solve(C, b))
-            seen[j].d2 = d2
-            if d2 >= d2_max:
+            h = _hypothesis(xk, j, det, values, noise, S_xx, S_xl, S_ll)
+            seen[j].d2 = h.d2
+            if h.d2 >= d2_max:
                 seen[j].outcome = "mahalanobis"
                 counts.rejected_mahalanobis += 1
                 continue
-            _, logdet = np.linalg.slogdet(C)
-            hyps.append(Hypothesis(j, d2, -0.5 * d2 - 0.5 * logdet - 1.5 * math.log(2 * math.pi)))
+            hyps.append(h)
+        if not hyps and low:
+            hyps = _unambiguous(xk, det, low, seen, values, noise, S_xx, S_xl, S_ll, d2_max, counts)
         counts.accepted += len(hyps)
         out.append(_normalise_weights(hyps))
     return out
+
+
+def _hypothesis(xk: int, j: int, det: Detection, values: gtsam.Values, noise: MeasurementNoise,
+                S_xx: np.ndarray, S_xl: dict[int, np.ndarray], S_ll: dict[int, np.ndarray]) -> Hypothesis:
+    """D^2 and log-likelihood of landmark j for this detection (C = J Sigma J^T + I, whitened)."""
+    A, b = bearing_range_factor(xk, landmark_key(j), det.bearing, det.range, noise).linearize(values).jacobian()
+    Ax, Al = A[:, :6], A[:, 6:]
+    AxS = Ax @ S_xl[j] @ Al.T
+    C = Ax @ S_xx @ Ax.T + AxS + AxS.T + Al @ S_ll[j] @ Al.T + np.eye(3)
+    d2 = float(b @ np.linalg.solve(C, b))
+    _, logdet = np.linalg.slogdet(C)
+    return Hypothesis(j, d2, -0.5 * d2 - 0.5 * logdet - 1.5 * math.log(2 * math.pi))
+
+
+def _unambiguous(xk: int, det: Detection, low: list[int], seen: dict[int, Candidate], values: gtsam.Values,
+                 noise: MeasurementNoise, S_xx: np.ndarray, S_xl: dict[int, np.ndarray], S_ll: dict[int, np.ndarray],
+                 d2_max: float, counts: GateCounts) -> list[Hypothesis]:
+    """The one latent-vetoed candidate inside the Mahalanobis gate, when it is the only one of the radius
+    there (every candidate that passed alpha failed the gate; vetoed ones under alpha_unambiguous are not
+    looked at, so they cannot make it ambiguous): the latent breaks ties, it does not veto a lone match."""
+    inside = []
+    for j in low:
+        h = _hypothesis(xk, j, det, values, noise, S_xx, S_xl, S_ll)
+        seen[j].d2 = h.d2
+        if h.d2 < d2_max:
+            inside.append(h)
+    if len(inside) != 1:
+        return []
+    seen[inside[0].landmark].outcome = "accepted"
+    counts.accepted_unambiguous += 1
+    return inside
 
 
 def exclusive_assignment(hypotheses: list[list[Hypothesis]], counts: GateCounts) -> tuple[list[int | None], list[list[Hypothesis]]]:

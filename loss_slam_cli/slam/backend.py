@@ -35,6 +35,7 @@ The back end knows nothing of files, datasets or progress: `pipeline/` runs it o
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -401,6 +402,8 @@ class Backend:
 
     def _revive(self, i: int, new: range) -> None:
         gates, lmap = self.params.gates, self._map
+        if gates.alpha_unambiguous is not None:  # revival already needs the place free of live landmarks
+            gates = dataclasses.replace(gates, alpha=min(gates.alpha, gates.alpha_unambiguous))
         for r in revivals(self._graph, lmap, new, gates, self.params.revival):
             gt = {r.new: self._majority_object(r.new), r.dormant: self._majority_object(r.dormant, self._dormant_obs[r.dormant])}
             for o in self._dormant_obs.pop(r.dormant):

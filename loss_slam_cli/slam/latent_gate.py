@@ -20,7 +20,9 @@ from typing import Any
 from loss_slam_cli.errors import UsageError
 
 AUTO = "auto"
+OFF = "off"
 FALLBACK_ALPHA = 0.8
+UNAMBIGUOUS_QUANTILE = "q10"  # of other-looking neighbours' cosines: alpha_unambiguous "auto"
 
 
 def gate_alpha(setting: float | str, statistics: dict[str, Any] | None) -> tuple[float, str]:
@@ -32,4 +34,25 @@ def gate_alpha(setting: float | str, statistics: dict[str, Any] | None) -> tuple
         if "alpha" in latent:
             return float(latent["alpha"]), f"auto: {statistics.get('encoder', 'the encoder')}'s measured latents ({latent.get('rule', '')})"
         return FALLBACK_ALPHA, f"auto: no measured latent statistics for these detections, fallback {FALLBACK_ALPHA}"
+    return float(setting), "given"
+
+
+def gate_alpha_unambiguous(setting: float | str, statistics: dict[str, Any] | None) -> tuple[float | None, str]:
+    """(the cosine under which a lone geometric match is still vetoed, None = alpha always vetoes; where it came from).
+
+    "auto": the cosine that 90 % of the encoder's measured other-looking neighbours exceed (under it the latent
+    says "another object" as surely as the measurement can); without measured statistics (the oracle's latents,
+    which separate objects by themselves) alpha keeps its veto."""
+    if isinstance(setting, str):
+        if setting == OFF:
+            return None, "off"
+        if setting != AUTO:
+            raise UsageError(f"[slam] alpha_unambiguous must be a number, \"{AUTO}\" or \"{OFF}\", got {setting!r}")
+        other = ((statistics or {}).get("latent") or {}).get("other_looking_neighbour_cosine") or {}
+        if UNAMBIGUOUS_QUANTILE in other:
+            return float(other[UNAMBIGUOUS_QUANTILE]), (f"auto: {statistics.get('encoder', 'the encoder')}'s other-looking "
+                                                       f"neighbours' {UNAMBIGUOUS_QUANTILE}")
+        return None, "auto: no measured latent statistics for these detections, off"
+    if not -1.0 <= float(setting) < 1.0:
+        raise UsageError(f"[slam] alpha_unambiguous must be in [-1, 1), got {setting}")
     return float(setting), "given"
