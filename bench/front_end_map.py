@@ -252,6 +252,8 @@ def back_end(world: Path, detections: DetectionsFile, frames: list[FrameDetectio
                 row["map"] = map_completeness(((o.landmark, o.gt_object_id) for o in result.observations), result.landmark_status, result.merges)
                 row["lifecycle"] = result.lifecycle
                 row["alpha"] = params.gates.alpha
+                row["alpha_unambiguous"] = params.gates.alpha_unambiguous
+                row["accepted_unambiguous"] = result.gate_counts.accepted_unambiguous
                 cpu = result.keyframe_cpu_seconds
                 n = max(1, len(cpu) // 10)
                 row["per_keyframe_cpu_last_over_first"] = float(cpu[-n:].mean() / cpu[:n].mean())
