@@ -81,7 +81,8 @@ def build_report(
         "odometry_details": odometry.details,
         "detections": {"path": str(det_path), "source": det_source, "header_source": detections.header.get("source")},
         "config": dataclasses.asdict(cfg),
-        "latent_gate": {"alpha": params.gates.alpha, "source": (sources or {}).get("alpha", "")},
+        "latent_gate": {"alpha": params.gates.alpha, "source": (sources or {}).get("alpha", ""),
+                        "alpha_unambiguous": params.gates.alpha_unambiguous},
         "noise": {
             "source": (sources or {}).get("noise", ""),
             "bearing_sigma_rad": params.noise.bearing_sigma,

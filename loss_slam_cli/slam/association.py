@@ -9,6 +9,9 @@ For one keyframe (its pose predicted from the last estimate and the odometry ste
    query per keyframe for the previous pose and every surviving candidate, propagated through the
    odometry step), J the measurement Jacobian and Gamma the measurement noise. Computed in whitened
    form: C_w = A Sigma A^T + I, D^2 = e^T C_w^-1 e.
+4. a lone match (GateParams.alpha_unambiguous): when no candidate passes both gates, the ones under alpha but
+   over alpha_unambiguous go through the Mahalanobis gate; exactly one inside it is accepted (the latent
+   breaks ties between landmarks the geometry cannot tell apart, it does not veto the only one that fits).
 Hypothesis weights are the measurement likelihoods N(r; 0, C), normalised over the detection's hypotheses.
 Within one keyframe a landmark explains at most one detection: landmarks are given greedily to the
 detection they fit best (smallest D^2 first) and removed from the other detections' hypotheses.
@@ -48,7 +51,7 @@ class Candidate:
     landmark: int
     outcome: str  # accepted | latent | mahalanobis (| same_frame, set by the back end after exclusive_assignment)
     cosine: float | None = None  # None with geometric_only
-    d2: float | None = None  # None when the latent gate stopped it
+    d2: float | None = None  # None when the latent gate stopped it (and the lone-match rule did not look at it)
 
 
 @dataclass(frozen=True)

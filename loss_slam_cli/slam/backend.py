@@ -23,8 +23,9 @@ Per keyframe:
    factor is removed (`removeFactorIndices`) and re-added on the surviving landmarks (a mixture loses the
    discarded component, or has the merged one's weight added to the survivor's), all in the next update.
    A discarded landmark stays dormant for `revival.window` s: after the update, a landmark this keyframe
-   made that matches a dormant one (slam/revival.py) gets the dormant one's detections back (their factors
-   are re-added on it in the next update) and is confirmed once it holds enough of them.
+   made that matches a dormant one (slam/revival.py; its latent threshold is alpha, or alpha_unambiguous
+   where that is set) gets the dormant one's detections back (their factors are re-added on it in the next
+   update) and is confirmed once it holds enough of them.
 The detection's latent is folded into its best landmark's running mean. `finish()` re-assigns mixture
 observations to their best component at the final estimate (for the map's bookkeeping and DA quality);
 its landmarks are the confirmed ones (the map); the others are counted in `SlamResult.lifecycle`.
@@ -35,10 +36,9 @@ The back end knows nothing of files, datasets or progress: `pipeline/` runs it o
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import gtsam
@@ -403,7 +403,7 @@ class Backend:
     def _revive(self, i: int, new: range) -> None:
         gates, lmap = self.params.gates, self._map
         if gates.alpha_unambiguous is not None:  # revival already needs the place free of live landmarks
-            gates = dataclasses.replace(gates, alpha=min(gates.alpha, gates.alpha_unambiguous))
+            gates = replace(gates, alpha=min(gates.alpha, gates.alpha_unambiguous))
         for r in revivals(self._graph, lmap, new, gates, self.params.revival):
             gt = {r.new: self._majority_object(r.new), r.dormant: self._majority_object(r.dormant, self._dormant_obs[r.dormant])}
             for o in self._dormant_obs.pop(r.dormant):
