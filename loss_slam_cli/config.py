@@ -137,6 +137,8 @@ class SlamConfig:
     merge_max_co_observed: float = 0.5  # pairs seen side by side in more of their keyframes are two objects
     merge_part_extent: float = 0.25  # m; closer pairs that pass the latent gate need not pass the position gate
     merge_coincident_extent: float = 0.05  # m; closer pairs never seen side by side need not pass the latent gate
+    # ... nor pairs closer than this share of the smaller one's size (the median width of its detections' boxes)
+    merge_coincident_share: float = 0.3
     map_png: bool = True
     # real-time replay of the streamed front end (pipeline/realtime.py): keyframes offered at the recording's
     # pace times realtime_rate; at most realtime_queue wait, a newer one replaces the oldest (which is skipped)

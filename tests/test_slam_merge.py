@@ -21,7 +21,7 @@ def test_a_viewpoint_duplicate_is_merged_in_the_graph_and_the_map(backend):
     odometry = noisy_odometry(gt, 2, seed=0)
     apart = run(dets, odometry, backend, merge=False)
     assert len(apart.landmarks) == 2  # the duplicate exists without merging
-    result = run(dets, odometry, backend, merge_coincident_extent=0.0)  # the latent path (coincident: below)
+    result = run(dets, odometry, backend, merge_coincident_extent=0.0, merge_coincident_share=0.0)  # the latent path (coincident: below)
     assert len(result.landmarks) == 1 and result.lifecycle["merged"] == 1
     (merge,) = result.merges
     survivor = result.landmarks[0]
@@ -39,7 +39,7 @@ def test_a_viewpoint_duplicate_is_merged_in_the_graph_and_the_map(backend):
 
 def test_merging_rebuilds_the_mixtures_that_named_the_duplicate():
     gt, dets = viewpoint_world()
-    result = run(dets, noisy_odometry(gt, 2, seed=0), "em", merge_coincident_extent=0.0)
+    result = run(dets, noisy_odometry(gt, 2, seed=0), "em", merge_coincident_extent=0.0, merge_coincident_share=0.0)
     assert result.association_counts()["mixture"] > 0  # in-between views were ambiguous between the two
     gone = result.merges[0]["merged"]
     mixtures = [o for o in result.observations if o.kind == "mixture"]
@@ -77,7 +77,7 @@ def test_one_place_never_seen_twice_at_once_is_one_object_whatever_its_look():
     gt, dets = corridor([obj(1, 1, 1.0, 2.5)], 60, step=0.05)
     dets = restyle(dets, lambda k, d: u if k < 30 else w)
     odometry = noisy_odometry(gt, 2, seed=0)
-    strict = run(dets, odometry, "em", merge_coincident_extent=0.0)
+    strict = run(dets, odometry, "em", merge_coincident_extent=0.0, merge_coincident_share=0.0)
     assert len(strict.landmarks) == 2 and strict.merges == []
     assert strict.merge_counts["rejected_latent"] > 0
     result = run(dets, odometry, "em")

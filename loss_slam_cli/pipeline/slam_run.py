@@ -66,7 +66,7 @@ def slam_params(cfg: SlamConfig, focal_length: float, header: dict[str, Any] | N
         confirm_observations=cfg.confirm_observations,
         confirm_window=cfg.confirm_window,
         merge=MergeParams(cfg.merge, cfg.merge_beta, cfg.search_radius, cfg.merge_every, cfg.merge_max_co_observed,
-                          cfg.merge_part_extent, cfg.merge_coincident_extent),
+                          cfg.merge_part_extent, cfg.merge_coincident_extent, cfg.merge_coincident_share, focal_length),
         revival=RevivalParams(cfg.revive_window, cfg.beta, cfg.search_radius),
     )
 

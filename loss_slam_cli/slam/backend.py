@@ -49,7 +49,7 @@ from loss_slam_cli.slam.association import Candidate, GateCounts, GateParams, ex
 from loss_slam_cli.slam.association_log import AssociationLog, AssociationRecord
 from loss_slam_cli.slam.factors import MixtureComponents, bearing_range_factor, em_factor, max_mixture_factor
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key, pose_key
-from loss_slam_cli.slam.landmark_map import CONFIRMED, DISCARDED, MERGED, TENTATIVE, LandmarkMap
+from loss_slam_cli.slam.landmark_map import CONFIRMED, DISCARDED, MERGED, TENTATIVE, LandmarkMap, detection_width
 from loss_slam_cli.slam.merging import MergeCounts, MergeParams, merge_candidates, survivor
 from loss_slam_cli.slam.noise_model import (
     MeasurementNoise, checked_odometry_covariance, odometry_covariance_model, odometry_model, prior_model,
@@ -89,10 +89,11 @@ class SlamParams:
                              f"got {self.confirm_observations} and {self.confirm_window}")
         m = self.merge
         if (not 0.0 < m.beta < 1.0 or m.every < 1 or not 0.0 <= m.max_co_observed <= 1.0 or not m.part_extent >= 0
-                or not m.coincident_extent >= 0):
-            raise UsageError("[slam] merge_beta must be in (0, 1), merge_every >= 1, merge_max_co_observed in [0, 1] "
-                             "and merge_part_extent, merge_coincident_extent >= 0 m, "
-                             f"got {m.beta}, {m.every}, {m.max_co_observed}, {m.part_extent}, {m.coincident_extent}")
+                or not m.coincident_extent >= 0 or not m.coincident_share >= 0):
+            raise UsageError("[slam] merge_beta must be in (0, 1), merge_every >= 1, merge_max_co_observed in [0, 1], "
+                             "merge_part_extent, merge_coincident_extent >= 0 m and merge_coincident_share >= 0, "
+                             f"got {m.beta}, {m.every}, {m.max_co_observed}, {m.part_extent}, {m.coincident_extent}, "
+                             f"{m.coincident_share}")
         if not self.revival.window >= 0:
             raise UsageError(f"[slam] revive_window must be >= 0 s, got {self.revival.window}")
 
@@ -323,11 +324,11 @@ class Backend:
             best, hyp = primary[d], remaining[d]
             if best is None:
                 position = np.asarray(pose.transformFrom(np.asarray(det.point, dtype=float)))
-                best = lmap.create(det.latent, position, i, self._stamps[i])
+                best = lmap.create(det.latent, position, i, self._stamps[i], detection_width(det.bbox, det.point[2], params.merge.focal_length))
                 graph.add_value(landmark_key(best), position)
                 obs = self._observe(i, d, det, best, "new", {best: 1.0})
             else:
-                lmap.observe(best, det.latent, i, self._stamps[i])
+                lmap.observe(best, det.latent, i, self._stamps[i], detection_width(det.bbox, det.point[2], params.merge.focal_length))
                 if self._mixture is None or len(hyp) == 1:
                     obs = self._observe(i, d, det, best, "single", {best: 1.0})
                 else:

@@ -13,6 +13,8 @@ A discarded landmark stays *dormant* for `revive_window` seconds: its last posit
 sit in a second grid (`dormant`) where slam/revival.py looks for it when a new landmark is made near it; a
 revived one is folded into that new landmark (`revive`: status `merged`), which counts its detections.
 Ids are never reused.
+Each landmark also keeps the widths of its detections (m: box width x depth / focal length, when the caller
+knows them): its `size`, the median, is how large the object looks, which the merge rules scale with.
 """
 
 from __future__ import annotations
@@ -43,6 +45,11 @@ class LandmarkRecord:
         return self.status in (TENTATIVE, CONFIRMED)
 
 
+def detection_width(bbox: tuple[int, int, int, int], depth: float, focal_length: float) -> float | None:
+    """A detection's width in metres at its depth (None without a focal length)."""
+    return (bbox[2] - bbox[0]) * float(depth) / focal_length if focal_length > 0 else None
+
+
 class LandmarkMap:
     def __init__(self, latent_dim: int, grid_cell: float, confirm_observations: int = 1, confirm_window: float = 0.0,
                  revive_window: float = 0.0):
@@ -57,6 +64,7 @@ class LandmarkMap:
         self.tentative: set[int] = set()
         self._sums = np.zeros((64, self.latent_dim))
         self._units = np.zeros((64, self.latent_dim))
+        self._widths: dict[int, list[float]] = {}
 
     def __len__(self) -> int:
         """Landmarks ever created (ids run 0..len-1); `live_ids()` are those still on the map."""
@@ -65,7 +73,7 @@ class LandmarkMap:
     def live_ids(self) -> list[int]:
         return [r.id for r in self.records if r.live]
 
-    def create(self, latent: np.ndarray, position: np.ndarray, keyframe: int, stamp: float) -> int:
+    def create(self, latent: np.ndarray, position: np.ndarray, keyframe: int, stamp: float, width: float | None = None) -> int:
         j = len(self.records)
         if j == len(self._sums):
             self._sums = np.vstack([self._sums, np.zeros_like(self._sums)])
@@ -73,11 +81,13 @@ class LandmarkMap:
         self.records.append(LandmarkRecord(j, keyframe, float(stamp)))
         self.tentative.add(j)
         self.grid.set(j, position)
-        self.observe(j, latent, keyframe, stamp)
+        self.observe(j, latent, keyframe, stamp, width)
         return j
 
-    def observe(self, j: int, latent: np.ndarray, keyframe: int, stamp: float) -> None:
-        """Fold one assigned detection's latent into the landmark's running mean; confirm it when it qualifies."""
+    def observe(self, j: int, latent: np.ndarray, keyframe: int, stamp: float, width: float | None = None) -> None:
+        """Fold one assigned detection's latent (and its width, m) into the landmark; confirm it when it qualifies."""
+        if width is not None and np.isfinite(width) and width > 0:
+            self._widths.setdefault(j, []).append(float(width))
         self._sums[j] += np.asarray(latent, dtype=float)
         self._normalise(j)
         rec = self.records[j]
@@ -133,6 +143,7 @@ class LandmarkMap:
         """`gone`'s latent sum, detections, keyframes and first sighting added to `keep`'s; `keep` confirmed if
         `gone` was or the two hold confirm_observations detections."""
         a, b = self.records[keep], self.records[gone]
+        self._widths.setdefault(keep, []).extend(self._widths.pop(gone, []))
         self._sums[keep] += self._sums[gone]
         self._normalise(keep)
         a.assigned += b.assigned
@@ -147,6 +158,11 @@ class LandmarkMap:
         rec.status, rec.retired_at = status, keyframe
         self.tentative.discard(j)
         self.grid.remove(j)
+
+    def size(self, j: int) -> float:
+        """The median width of landmark j's detections (m; 0 when none was given)."""
+        w = self._widths.get(j)
+        return float(np.median(w)) if w else 0.0
 
     def latent(self, j: int) -> np.ndarray:
         return self._units[j].copy()

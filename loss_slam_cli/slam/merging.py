@@ -15,7 +15,9 @@ Parts of one object: two landmarks within `part_extent` of each other (a part of
 test 2 need not pass test 3. A detection is the centroid of the object's visible surface, which moves with the
 viewpoint by up to the object's radius: a copy made from another side fails test 3 (its marginal knows
 nothing of that bias) though it agrees in latent. Test 2 is waived only for a coincident pair: within
-`coincident_extent` of each other, never seen side by side (test 0 with a share of 0) and passing test 3: two
+`coincident_extent` of each other, or within `coincident_share` of the smaller one's size (LandmarkMap.size:
+the median width of its detections' boxes, so a large object's other look, several cm off, counts and a
+small object's neighbour does not), never seen side by side (test 0 with a share of 0) and passing test 3: two
 objects cannot stand in one place without ever being seen together, so it is one object whose latent differs
 with the view (the classic encoder's latents of one object vary with the viewpoint). Otherwise two close
 objects that look different stay two (what the open-set map has over a geometric one), and test 0 still keeps
@@ -49,6 +51,12 @@ class MergeParams:
     max_co_observed: float = 0.5  # share of keyframes with both landmarks seen, above which they are two objects
     part_extent: float = 0.25  # m: closer landmarks that pass the latent test need not pass the position test
     coincident_extent: float = 0.05  # m: closer landmarks never seen side by side need not pass the latent test
+    coincident_share: float = 0.0  # ... nor closer than this share of the smaller one's size (LandmarkMap.size)
+    focal_length: float = 0.0  # px: turns a detection's box width into metres (0: sizes unknown)
+
+    def coincident(self, lmap: LandmarkMap, a: int, b: int) -> float:
+        """The distance (m) within which a and b, never seen side by side, are one place."""
+        return max(self.coincident_extent, self.coincident_share * min(lmap.size(a), lmap.size(b)))
 
     @cached_property
     def d2_max(self) -> float:
@@ -100,7 +108,7 @@ def merge_candidates(
         cos = float(lmap.latent(a) @ lmap.latent(b))
         distance = float(np.linalg.norm(graph.point(a) - graph.point(b)))
         latent_ok = geometric_only or cos > alpha
-        coincident = shared == 0 and distance <= params.coincident_extent
+        coincident = shared == 0 and distance <= params.coincident(lmap, a, b)
         if latent_ok or coincident:
             kept.append((a, b, cos, latent_ok and distance <= params.part_extent))
         else:
