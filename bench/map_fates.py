@@ -20,7 +20,10 @@ and the gaps between its consecutive detections (s). Each spurious map landmark 
 object) gets what lies in its detections' boxes in the instance mask: room (mostly room surface), objects
 (>= 2 objects each covering >= 15 % of the box), or partial (one object, under front_end_map.MIN_COVER of the
 detection). Each duplicate (a mapped object's second landmark) gets the merge tests' view of the pair at the end:
-co-observed share, cosine, distance, D^2 of the position gate.
+co-observed share, cosine, distance, D^2 of the position gate, the two landmarks' sizes (median width of their
+detections, m: what merge_coincident_share scales with) and a kind: side_by_side (seen with the main landmark
+in some keyframe: a part the front end did not join), close (< 0.25 m, never seen with it: another look) or far.
+`wrong_merges`: the back end's merges whose two sides stood for different ground-truth objects (or one for none).
 """
 
 from __future__ import annotations
@@ -174,8 +177,15 @@ def duplicates(backend: Backend, result, fates: list[dict[str, Any]]) -> list[di
             out.append({"object": f["object"], "main": main, "duplicate": l, "detections": [stands[main][f["object"]], stands[l][f["object"]]],
                         "co_observed_share": round(len(ka & kb) / min(len(ka), len(kb)), 3),
                         "cosine": round(float(lmap.latent(main) @ lmap.latent(l)), 3),
-                        "distance_m": round(float(np.linalg.norm(d)), 3), "d2": round(float(d @ np.linalg.solve(S, d)), 2)})
+                        "distance_m": round(float(np.linalg.norm(d)), 3), "d2": round(float(d @ np.linalg.solve(S, d)), 2),
+                        "sizes_m": [round(lmap.size(main), 3), round(lmap.size(l), 3)], "kind": _duplicate_kind(len(ka & kb), float(np.linalg.norm(d)))})
     return out
+
+
+def _duplicate_kind(shared: int, distance: float) -> str:
+    """side_by_side: a part the front end did not join (seen with its sibling); else another look within a
+    part's reach of the main landmark (close, < 0.25 m) or one far off it (far: its points miss the object)."""
+    return "side_by_side" if shared else "close" if distance < 0.25 else "far"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -198,7 +208,8 @@ def main(argv: list[str] | None = None) -> None:
             backend, result = run(world, detections, frames, overrides, seed)
             fates = object_fates(backend, result)
             entry = {"world": spec, "odometry_seed": seed, "objects": fates, "spurious": spurious(world, frames, backend, result),
-                     "duplicates": duplicates(backend, result, fates)}
+                     "duplicates": duplicates(backend, result, fates),
+                     "wrong_merges": [m for m in result.merges if m["gt_object_kept"] != m["gt_object_merged"]]}
             worlds.append(entry)
             counts = Counter(f["fate"] for f in fates)
             whys = Counter(w for f in fates for w in f.get("why", []))
@@ -206,8 +217,9 @@ def main(argv: list[str] | None = None) -> None:
             for s in entry["spurious"]:
                 boxes.update(s["boxes"])
             totals.update(counts)
+            kinds = Counter(d["kind"] for d in entry["duplicates"])
             print(f"{spec} seed {seed}: {dict(counts)}; never-confirmed why {dict(whys)}; spurious {len(entry['spurious'])} "
-                  f"(boxes {dict(boxes)}); duplicates {len(entry['duplicates'])}", flush=True)
+                  f"(boxes {dict(boxes)}); duplicates {len(entry['duplicates'])} {dict(kinds)}; wrong merges {len(entry['wrong_merges'])}", flush=True)
     doc = {"bench": "map_fates", "settings": {"seeds": args.seeds, "encoder": args.encoder, "odometry_seeds": args.odometry_seeds,
                                              "slam_overrides": overrides}, "totals": dict(totals), "worlds": worlds}
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -135,7 +135,9 @@ class SlamConfig:
     merge_beta: float = 0.99  # chi-square (3 dof) probability of the position gate
     merge_every: int = 5  # keyframes between duplicate checks
     merge_max_co_observed: float = 0.5  # pairs seen side by side in more of their keyframes are two objects
-    merge_part_extent: float = 0.25  # m; closer pairs that pass the latent gate need not pass the position gate
+    # m; closer pairs never seen side by side that pass the latent gate need not pass the position gate; 0 = off
+    # (the default: such merges pulled the trajectory and merged neighbours, docs/slam.md)
+    merge_part_extent: float = 0.0
     merge_coincident_extent: float = 0.05  # m; closer pairs never seen side by side need not pass the latent gate
     # ... nor pairs closer than this share of the smaller one's size (the median width of its detections' boxes)
     merge_coincident_share: float = 0.3

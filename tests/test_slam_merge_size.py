@@ -79,4 +79,27 @@ def test_the_same_offset_on_a_small_object_is_two_places():
 def test_a_negative_share_is_a_usage_error():
     with pytest.raises(UsageError, match="merge_coincident_share"):
         params("em", merge_coincident_share=-0.1)
-    assert SlamConfig().merge_coincident_share == 0.3
+    assert SlamConfig().merge_coincident_share == 0.3 and SlamConfig().merge_part_extent == 0.0
+
+
+def test_a_duplicate_made_after_the_last_check_is_merged_at_the_end():
+    # 58 keyframes, checks after keyframes 4, 9, ..., 54: the second look (keyframes 55-57) comes after the last
+    # one; finish() checks what the keyframes since saw
+    u, w, _ = view_latents(0.3)
+    gt, dets = corridor([obj(1, 1, 1.0, 2.5, 0.5)], 58, step=0.05, visible=lambda i, o: i < 20 or i >= 55)
+    dets = shifted(restyle(dets, lambda k, d: u if k < 30 else w), np.array([0.1, 0.0, 0.0]), 30)
+    result = run(dets, noisy_odometry(gt, 2, seed=0), "em")
+    assert len(result.landmarks) == 1 and [m["keyframe"] for m in result.merges] == [57]
+    assert landmark_of(result, 1) == {result.landmarks[0].id}
+
+
+def test_look_alikes_seen_side_by_side_now_and_then_must_pass_the_position_gate():
+    # one appearance, 20 cm apart (within merge_part_extent, off by default, on here), in view together in 6
+    # keyframes (under merge_max_co_observed): the part rule waives the position gate only for a pair never
+    # seen side by side
+    A, B = obj(1, 5, 1.0, 2.5, 0.15), obj(2, 5, 1.2, 2.5, 0.15)
+    gt, dets = corridor([A, B], 60, step=0.05, visible=lambda i, o: i < 26 if o.id == 1 else i >= 20)
+    result = run(dets, noisy_odometry(gt, 2, seed=0), "em", merge_part_extent=0.25)
+    assert len(result.landmarks) == 2 and result.merges == []
+    assert landmark_of(result, 1).isdisjoint(landmark_of(result, 2))
+    assert result.merge_counts["rejected_position"] > 0

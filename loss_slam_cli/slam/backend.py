@@ -18,8 +18,8 @@ Per keyframe:
    -> one max-mixture or EM factor over them (factors.py);
 4. one iSAM2 update with this keyframe's new factors and values only, then the new pose estimate;
 5. lifecycle (landmark_map.py): before the gates, tentative landmarks that were not re-observed within
-   their window are discarded; every `merge.every` keyframes, after the update, duplicate pairs
-   (merging.py) are merged into one landmark. Both change factors already in iSAM2: each observation's
+   their window are discarded; every `merge.every` keyframes, after the update, and once more in finish(),
+   duplicate pairs (merging.py) are merged into one landmark. Both change factors already in iSAM2: each observation's
    factor is removed (`removeFactorIndices`) and re-added on the surviving landmarks (a mixture loses the
    discarded component, or has the merged one's weight added to the survivor's), all in the next update.
    A discarded landmark stays dormant for `revival.window` s: after the update, a landmark this keyframe
@@ -450,6 +450,8 @@ class Backend:
             raise UsageError("no keyframe was added: nothing to optimise")
         t0 = time.perf_counter()
         graph, lmap, observations = self._graph, self._map, self._observations
+        if self.params.merge.enabled and self._touched:  # the keyframes since the last check: checked now
+            self._merge_duplicates(len(self._stamps) - 1)
         if graph.pending:
             graph.update()  # the last keyframe's merges
         estimate = graph.estimate()

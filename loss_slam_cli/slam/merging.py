@@ -11,8 +11,8 @@ it is confirmed or discarded first)
 3. their positions agree within a chi-square gate on the joint marginal: with d = p_a - p_b and
    S = Sigma_aa + Sigma_bb - Sigma_ab - Sigma_ba (the covariance of d from one iSAM2 joint query),
    D^2 = d^T S^-1 d < chi2.ppf(beta, 3).
-Parts of one object: two landmarks within `part_extent` of each other (a part of a small object) that pass
-test 2 need not pass test 3. A detection is the centroid of the object's visible surface, which moves with the
+Parts of one object (off by default: `part_extent` 0): two landmarks within `part_extent` of each other,
+never seen side by side, that pass test 2 need not pass test 3. A detection is the centroid of the object's visible surface, which moves with the
 viewpoint by up to the object's radius: a copy made from another side fails test 3 (its marginal knows
 nothing of that bias) though it agrees in latent. Test 2 is waived only for a coincident pair: within
 `coincident_extent` of each other, or within `coincident_share` of the smaller one's size (LandmarkMap.size:
@@ -25,7 +25,11 @@ apart two objects seen side by side, however close.
 Landmarks seen from the same poses are strongly correlated, so S is small and the gate is strict for
 them; two copies of one object made far apart in time (drift between them) have a large S.
 Only pairs with at least one landmark observed since the last check are tested, so the cost of a check
-follows what the last keyframes saw, not the size of the map.
+follows what the last keyframes saw, not the size of the map; the back end checks once more when it finishes
+(the keyframes after the last periodic check).
+Waiving the position gate (the part rule) merged neighbours of a close pair and pulled the trajectory on the
+dev worlds (a merge of two landmarks that disagree by D^2 20-50 forces a biased constraint, often a loop
+closure), hence its default 0.
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ class MergeParams:
     radius: float = 1.5  # m, pre-filter (the search radius)
     every: int = 5  # keyframes between checks
     max_co_observed: float = 0.5  # share of keyframes with both landmarks seen, above which they are two objects
-    part_extent: float = 0.25  # m: closer landmarks that pass the latent test need not pass the position test
+    part_extent: float = 0.0  # m: closer landmarks never seen side by side that pass the latent test need not pass the position test
     coincident_extent: float = 0.05  # m: closer landmarks never seen side by side need not pass the latent test
     coincident_share: float = 0.0  # ... nor closer than this share of the smaller one's size (LandmarkMap.size)
     focal_length: float = 0.0  # px: turns a detection's box width into metres (0: sizes unknown)
@@ -110,7 +114,7 @@ def merge_candidates(
         latent_ok = geometric_only or cos > alpha
         coincident = shared == 0 and distance <= params.coincident(lmap, a, b)
         if latent_ok or coincident:
-            kept.append((a, b, cos, latent_ok and distance <= params.part_extent))
+            kept.append((a, b, cos, latent_ok and shared == 0 and distance <= params.part_extent))
         else:
             counts.rejected_latent += 1
     if not kept:
