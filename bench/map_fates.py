@@ -178,7 +178,8 @@ def duplicates(backend: Backend, result, fates: list[dict[str, Any]]) -> list[di
                         "co_observed_share": round(len(ka & kb) / min(len(ka), len(kb)), 3),
                         "cosine": round(float(lmap.latent(main) @ lmap.latent(l)), 3),
                         "distance_m": round(float(np.linalg.norm(d)), 3), "d2": round(float(d @ np.linalg.solve(S, d)), 2),
-                        "sizes_m": [round(lmap.size(main), 3), round(lmap.size(l), 3)], "kind": _duplicate_kind(len(ka & kb), float(np.linalg.norm(d)))})
+                        "sizes_m": [round(lmap.size(main), 3), round(lmap.size(l), 3)],
+                        "kind": _duplicate_kind(len(ka & kb), float(np.linalg.norm(d)))})
     return out
 
 
@@ -219,7 +220,8 @@ def main(argv: list[str] | None = None) -> None:
             totals.update(counts)
             kinds = Counter(d["kind"] for d in entry["duplicates"])
             print(f"{spec} seed {seed}: {dict(counts)}; never-confirmed why {dict(whys)}; spurious {len(entry['spurious'])} "
-                  f"(boxes {dict(boxes)}); duplicates {len(entry['duplicates'])} {dict(kinds)}; wrong merges {len(entry['wrong_merges'])}", flush=True)
+                  f"(boxes {dict(boxes)}); duplicates {len(entry['duplicates'])} {dict(kinds)}; "
+                  f"wrong merges {len(entry['wrong_merges'])}", flush=True)
     doc = {"bench": "map_fates", "settings": {"seeds": args.seeds, "encoder": args.encoder, "odometry_seeds": args.odometry_seeds,
                                              "slam_overrides": overrides}, "totals": dict(totals), "worlds": worlds}
     args.out.parent.mkdir(parents=True, exist_ok=True)

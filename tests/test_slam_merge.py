@@ -21,7 +21,8 @@ def test_a_viewpoint_duplicate_is_merged_in_the_graph_and_the_map(backend):
     odometry = noisy_odometry(gt, 2, seed=0)
     apart = run(dets, odometry, backend, merge=False)
     assert len(apart.landmarks) == 2  # the duplicate exists without merging
-    result = run(dets, odometry, backend, merge_coincident_extent=0.0, merge_coincident_share=0.0)  # the latent path (coincident: below)
+    # the latent path (coincident: below)
+    result = run(dets, odometry, backend, merge_coincident_extent=0.0, merge_coincident_share=0.0)
     assert len(result.landmarks) == 1 and result.lifecycle["merged"] == 1
     (merge,) = result.merges
     survivor = result.landmarks[0]

@@ -10,7 +10,7 @@ from loss_slam_cli.config import SlamConfig
 from loss_slam_cli.detections import FrameDetections
 from loss_slam_cli.errors import UsageError
 from loss_slam_cli.slam.landmark_map import LandmarkMap, detection_width
-from slam_helpers import K, corridor, landmark_of, noisy_odometry, obj, params, restyle, run, view_latents
+from slam_helpers import corridor, landmark_of, noisy_odometry, obj, params, restyle, run, view_latents
 
 
 def shifted(frames: list[FrameDetections], offset: np.ndarray, since: int) -> list[FrameDetections]:

@@ -19,8 +19,8 @@ Per keyframe:
 4. one iSAM2 update with this keyframe's new factors and values only, then the new pose estimate;
 5. lifecycle (landmark_map.py): before the gates, tentative landmarks that were not re-observed within
    their window are discarded; every `merge.every` keyframes, after the update, and once more in finish(),
-   duplicate pairs (merging.py) are merged into one landmark. Both change factors already in iSAM2: each observation's
-   factor is removed (`removeFactorIndices`) and re-added on the surviving landmarks (a mixture loses the
+   duplicate pairs (merging.py) are merged into one landmark. Both change factors already in iSAM2: each
+   observation's factor is removed (`removeFactorIndices`) and re-added on the surviving landmarks (a mixture loses the
    discarded component, or has the merged one's weight added to the survivor's), all in the next update.
    A discarded landmark stays dormant for `revival.window` s: after the update, a landmark this keyframe
    made that matches a dormant one (slam/revival.py) gets the dormant one's detections back (their factors
@@ -322,13 +322,14 @@ class Backend:
         decisions = []
         for d, det in enumerate(dets):
             best, hyp = primary[d], remaining[d]
+            width = detection_width(det.bbox, det.point[2], params.merge.focal_length)
             if best is None:
                 position = np.asarray(pose.transformFrom(np.asarray(det.point, dtype=float)))
-                best = lmap.create(det.latent, position, i, self._stamps[i], detection_width(det.bbox, det.point[2], params.merge.focal_length))
+                best = lmap.create(det.latent, position, i, self._stamps[i], width)
                 graph.add_value(landmark_key(best), position)
                 obs = self._observe(i, d, det, best, "new", {best: 1.0})
             else:
-                lmap.observe(best, det.latent, i, self._stamps[i], detection_width(det.bbox, det.point[2], params.merge.focal_length))
+                lmap.observe(best, det.latent, i, self._stamps[i], width)
                 if self._mixture is None or len(hyp) == 1:
                     obs = self._observe(i, d, det, best, "single", {best: 1.0})
                 else:

@@ -73,7 +73,9 @@ class LandmarkMap:
     def live_ids(self) -> list[int]:
         return [r.id for r in self.records if r.live]
 
-    def create(self, latent: np.ndarray, position: np.ndarray, keyframe: int, stamp: float, width: float | None = None) -> int:
+    def create(
+        self, latent: np.ndarray, position: np.ndarray, keyframe: int, stamp: float, width: float | None = None
+    ) -> int:
         j = len(self.records)
         if j == len(self._sums):
             self._sums = np.vstack([self._sums, np.zeros_like(self._sums)])

@@ -12,10 +12,10 @@ it is confirmed or discarded first)
    S = Sigma_aa + Sigma_bb - Sigma_ab - Sigma_ba (the covariance of d from one iSAM2 joint query),
    D^2 = d^T S^-1 d < chi2.ppf(beta, 3).
 Parts of one object (off by default: `part_extent` 0): two landmarks within `part_extent` of each other,
-never seen side by side, that pass test 2 need not pass test 3. A detection is the centroid of the object's visible surface, which moves with the
-viewpoint by up to the object's radius: a copy made from another side fails test 3 (its marginal knows
-nothing of that bias) though it agrees in latent. Test 2 is waived only for a coincident pair: within
-`coincident_extent` of each other, or within `coincident_share` of the smaller one's size (LandmarkMap.size:
+never seen side by side, that pass test 2 need not pass test 3. A detection is the centroid of the object's
+visible surface, which moves with the viewpoint by up to the object's radius: a copy made from another side
+fails test 3 (its marginal knows nothing of that bias) though it agrees in latent. Test 2 is waived only for
+a coincident pair: within `coincident_extent` of each other, or within `coincident_share` of the smaller one's size (LandmarkMap.size:
 the median width of its detections' boxes, so a large object's other look, several cm off, counts and a
 small object's neighbour does not), never seen side by side (test 0 with a share of 0) and passing test 3: two
 objects cannot stand in one place without ever being seen together, so it is one object whose latent differs
@@ -53,7 +53,7 @@ class MergeParams:
     radius: float = 1.5  # m, pre-filter (the search radius)
     every: int = 5  # keyframes between checks
     max_co_observed: float = 0.5  # share of keyframes with both landmarks seen, above which they are two objects
-    part_extent: float = 0.0  # m: closer landmarks never seen side by side that pass the latent test need not pass the position test
+    part_extent: float = 0.0  # m: closer pairs never seen side by side passing the latent test skip the position test
     coincident_extent: float = 0.05  # m: closer landmarks never seen side by side need not pass the latent test
     coincident_share: float = 0.0  # ... nor closer than this share of the smaller one's size (LandmarkMap.size)
     focal_length: float = 0.0  # px: turns a detection's box width into metres (0: sizes unknown)
