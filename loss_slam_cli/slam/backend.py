@@ -18,9 +18,9 @@ Per keyframe:
    -> one max-mixture or EM factor over them (factors.py);
 4. one iSAM2 update with this keyframe's new factors and values only, then the new pose estimate;
 5. lifecycle (landmark_map.py): before the gates, tentative landmarks that were not re-observed within
-   their window are discarded; every `merge.every` keyframes, after the update, duplicate pairs
-   (merging.py) are merged into one landmark. Both change factors already in iSAM2: each observation's
-   factor is removed (`removeFactorIndices`) and re-added on the surviving landmarks (a mixture loses the
+   their window are discarded; every `merge.every` keyframes, after the update, and once more in finish(),
+   duplicate pairs (merging.py) are merged into one landmark. Both change factors already in iSAM2: each
+   observation's factor is removed (`removeFactorIndices`) and re-added on the surviving landmarks (a mixture loses the
    discarded component, or has the merged one's weight added to the survivor's), all in the next update.
    A discarded landmark stays dormant for `revival.window` s: after the update, a landmark this keyframe
    made that matches a dormant one (slam/revival.py; its latent threshold is alpha, or alpha_unambiguous
@@ -50,7 +50,7 @@ from loss_slam_cli.slam.association import Candidate, GateCounts, GateParams, ex
 from loss_slam_cli.slam.association_log import AssociationLog, AssociationRecord
 from loss_slam_cli.slam.factors import MixtureComponents, bearing_range_factor, em_factor, max_mixture_factor
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key, pose_key
-from loss_slam_cli.slam.landmark_map import CONFIRMED, DISCARDED, MERGED, TENTATIVE, LandmarkMap
+from loss_slam_cli.slam.landmark_map import CONFIRMED, DISCARDED, MERGED, TENTATIVE, LandmarkMap, detection_width
 from loss_slam_cli.slam.merging import MergeCounts, MergeParams, merge_candidates, survivor
 from loss_slam_cli.slam.noise_model import (
     MeasurementNoise, checked_odometry_covariance, odometry_covariance_model, odometry_model, prior_model,
@@ -90,10 +90,11 @@ class SlamParams:
                              f"got {self.confirm_observations} and {self.confirm_window}")
         m = self.merge
         if (not 0.0 < m.beta < 1.0 or m.every < 1 or not 0.0 <= m.max_co_observed <= 1.0 or not m.part_extent >= 0
-                or not m.coincident_extent >= 0):
-            raise UsageError("[slam] merge_beta must be in (0, 1), merge_every >= 1, merge_max_co_observed in [0, 1] "
-                             "and merge_part_extent, merge_coincident_extent >= 0 m, "
-                             f"got {m.beta}, {m.every}, {m.max_co_observed}, {m.part_extent}, {m.coincident_extent}")
+                or not m.coincident_extent >= 0 or not m.coincident_share >= 0):
+            raise UsageError("[slam] merge_beta must be in (0, 1), merge_every >= 1, merge_max_co_observed in [0, 1], "
+                             "merge_part_extent, merge_coincident_extent >= 0 m and merge_coincident_share >= 0, "
+                             f"got {m.beta}, {m.every}, {m.max_co_observed}, {m.part_extent}, {m.coincident_extent}, "
+                             f"{m.coincident_share}")
         if not self.revival.window >= 0:
             raise UsageError(f"[slam] revive_window must be >= 0 s, got {self.revival.window}")
 
@@ -322,13 +323,14 @@ class Backend:
         decisions = []
         for d, det in enumerate(dets):
             best, hyp = primary[d], remaining[d]
+            width = detection_width(det.bbox, det.point[2], params.merge.focal_length)
             if best is None:
                 position = np.asarray(pose.transformFrom(np.asarray(det.point, dtype=float)))
-                best = lmap.create(det.latent, position, i, self._stamps[i])
+                best = lmap.create(det.latent, position, i, self._stamps[i], width)
                 graph.add_value(landmark_key(best), position)
                 obs = self._observe(i, d, det, best, "new", {best: 1.0})
             else:
-                lmap.observe(best, det.latent, i, self._stamps[i])
+                lmap.observe(best, det.latent, i, self._stamps[i], width)
                 if self._mixture is None or len(hyp) == 1:
                     obs = self._observe(i, d, det, best, "single", {best: 1.0})
                 else:
@@ -452,6 +454,8 @@ class Backend:
             raise UsageError("no keyframe was added: nothing to optimise")
         t0 = time.perf_counter()
         graph, lmap, observations = self._graph, self._map, self._observations
+        if self.params.merge.enabled and self._touched:  # the keyframes since the last check: checked now
+            self._merge_duplicates(len(self._stamps) - 1)
         if graph.pending:
             graph.update()  # the last keyframe's merges
         estimate = graph.estimate()
