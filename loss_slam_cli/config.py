@@ -143,8 +143,9 @@ class SlamConfig:
     # (the default: such merges pulled the trajectory and merged neighbours, docs/slam.md)
     merge_part_extent: float = 0.0
     merge_coincident_extent: float = 0.05  # m; closer pairs never seen side by side need not pass the latent gate
-    # ... nor pairs closer than this share of the smaller one's size (the median width of its detections' boxes)
-    merge_coincident_share: float = 0.3
+    # ... nor pairs closer than this share of the smaller one's size (the median width of its detections' boxes);
+    # 0 = off (the default: beside alpha_unambiguous it merged neighbours on a dev world, docs/slam.md)
+    merge_coincident_share: float = 0.0
     map_png: bool = True
     # real-time replay of the streamed front end (pipeline/realtime.py): keyframes offered at the recording's
     # pace times realtime_rate; at most realtime_queue wait, a newer one replaces the oldest (which is skipped)

@@ -60,9 +60,9 @@ def test_one_place_seen_from_another_side_is_one_object_within_a_share_of_its_si
     # size) and inside the position gate: merged without the latent test; with the share off it stays a duplicate
     gt, dets = another_side(0.5)
     odometry = noisy_odometry(gt, 2, seed=0)
-    fixed = run(dets, odometry, "em", merge_coincident_share=0.0)
+    fixed = run(dets, odometry, "em")
     assert len(fixed.landmarks) == 2 and fixed.merges == [] and fixed.merge_counts["rejected_latent"] > 0
-    result = run(dets, odometry, "em")
+    result = run(dets, odometry, "em", merge_coincident_share=0.3)
     assert len(result.landmarks) == 1 and len(result.merges) == 1 and result.merges[0]["cosine"] < 0.5
     assert all(m["gt_object_kept"] == m["gt_object_merged"] == 1 for m in result.merges)
     assert landmark_of(result, 1) == {result.landmarks[0].id}
@@ -71,7 +71,7 @@ def test_one_place_seen_from_another_side_is_one_object_within_a_share_of_its_si
 def test_the_same_offset_on_a_small_object_is_two_places():
     # 10 cm is most of a 0.15 m object: 0.3 x its size is under 10 cm, so the latent test stands
     gt, dets = another_side(0.15)
-    result = run(dets, noisy_odometry(gt, 2, seed=0), "em")
+    result = run(dets, noisy_odometry(gt, 2, seed=0), "em", merge_coincident_share=0.3)
     assert len(result.landmarks) == 2 and result.merges == []
     assert result.merge_counts["rejected_latent"] > 0
 
@@ -79,7 +79,7 @@ def test_the_same_offset_on_a_small_object_is_two_places():
 def test_a_negative_share_is_a_usage_error():
     with pytest.raises(UsageError, match="merge_coincident_share"):
         params("em", merge_coincident_share=-0.1)
-    assert SlamConfig().merge_coincident_share == 0.3 and SlamConfig().merge_part_extent == 0.0
+    assert SlamConfig().merge_coincident_share == 0.0 and SlamConfig().merge_part_extent == 0.0
 
 
 def test_a_duplicate_made_after_the_last_check_is_merged_at_the_end():
@@ -88,7 +88,7 @@ def test_a_duplicate_made_after_the_last_check_is_merged_at_the_end():
     u, w, _ = view_latents(0.3)
     gt, dets = corridor([obj(1, 1, 1.0, 2.5, 0.5)], 58, step=0.05, visible=lambda i, o: i < 20 or i >= 55)
     dets = shifted(restyle(dets, lambda k, d: u if k < 30 else w), np.array([0.1, 0.0, 0.0]), 30)
-    result = run(dets, noisy_odometry(gt, 2, seed=0), "em")
+    result = run(dets, noisy_odometry(gt, 2, seed=0), "em", merge_coincident_share=0.3)
     assert len(result.landmarks) == 1 and [m["keyframe"] for m in result.merges] == [57]
     assert landmark_of(result, 1) == {result.landmarks[0].id}
 
