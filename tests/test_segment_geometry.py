@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from loss_slam_cli.segment.instances import erode, grabcut_init, grabcut_refine, split_components
+from loss_slam_cli.segment.instances import components, erode, grabcut_init, grabcut_refine, split_components
 from loss_slam_cli.segment.lift import bearing_through, lift_mask
 from loss_slam_cli.segment.resample import grid_to_image, resize_nearest
 
@@ -80,6 +80,23 @@ def test_components_are_4_connected_and_filtered():
     assert (counts.kept, counts.dropped_small, counts.dropped_border) == (2, 1, 1)
     kept, counts = split_components(mask, cluster=3, min_area=1000, drop_border=False)
     assert counts.kept == 3
+
+
+
+def test_components_on_the_box_are_the_whole_images():
+    import cv2
+
+    rng = np.random.default_rng(5)
+    for shape, box in (((120, 90), (slice(17, 80), slice(5, 61))), ((60, 70), (slice(0, 60), slice(0, 70)))):
+        mask = np.zeros(shape, bool)
+        mask[box] = rng.random(mask[box].shape) < 0.55  # many components of all shapes, some on the border
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
+        got = components(mask)
+        assert len(got) == n - 1 > 10
+        for comp, (m, area, (x0, y0, x1, y1)) in enumerate(got, start=1):
+            x, y, w, h, a = stats[comp]
+            assert np.array_equal(m, labels == comp) and area == a and (x0, y0, x1, y1) == (x, y, x + w, y + h)
+    assert components(np.zeros((5, 5), bool)) == []
 
 
 K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])

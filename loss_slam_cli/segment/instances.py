@@ -169,17 +169,13 @@ def refine_clusters(
     roi_margin 0: one whole-image GrabCut per mask (the authors'). The candidates of all masks run on
     `threads` threads; each GrabCut seeds OpenCV's RNG of its own thread right before it runs (OpenCV's RNG
     is per thread), so the result does not depend on the thread count."""
-    import cv2
-
     # (which mask, the candidate: a component or the whole mask, its unsure pixels: regions only)
     tasks: list[tuple[int, np.ndarray, np.ndarray | None]] = []
     for i, mask in enumerate(masks):
         if roi_margin <= 0:
             tasks.append((i, mask, None))
             continue
-        n, label_image, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
-        tasks += [(i, label_image == comp, unsure[i]) for comp in range(1, n)
-                  if int(stats[comp, cv2.CC_STAT_AREA]) >= min_candidate_area]
+        tasks += [(i, component, unsure[i]) for component, area, _ in components(mask) if area >= min_candidate_area]
 
     def run(task: tuple[int, np.ndarray, np.ndarray | None]) -> np.ndarray:
         _, candidate, candidate_unsure = task
@@ -203,23 +199,40 @@ def split_components(
     mask: np.ndarray, cluster: int, min_area: int, drop_border: bool
 ) -> tuple[list[Instance], ComponentCounts]:
     """4-connected components of `mask`, without those smaller than `min_area` or touching the border."""
-    import cv2
-
-    n, label_image, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=4)
     height, width = mask.shape
     counts = ComponentCounts()
     kept = []
-    for comp in range(1, n):  # 0 is the background
-        x, y, w, h, area = (int(v) for v in stats[comp])
+    for component, area, (x0, y0, x1, y1) in components(mask):
         if area < min_area:
             counts.dropped_small += 1
             continue
-        if drop_border and (x == 0 or y == 0 or x + w == width or y + h == height):
+        if drop_border and (x0 == 0 or y0 == 0 or x1 == width or y1 == height):
             counts.dropped_border += 1
             continue
         counts.kept += 1
-        kept.append(Instance(mask=label_image == comp, cluster=cluster, area=area, bbox=(x, y, x + w, y + h)))
+        kept.append(Instance(mask=component, cluster=cluster, area=area, bbox=(x0, y0, x1, y1)))
     return kept, counts
+
+
+def components(mask: np.ndarray) -> list[tuple[np.ndarray, int, tuple[int, int, int, int]]]:
+    """The 4-connected components of a bool mask in OpenCV's label order (raster order of their first pixel):
+    (component mask at the mask's size, area, bbox [x0, y0, x1, y1)). Labelled on the mask's bounding box
+    only: the same components in the same order as on the whole image, at the cost of the box's size."""
+    import cv2
+
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return []
+    y0, y1, x0, x1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    box = np.ascontiguousarray(mask[y0:y1, x0:x1], dtype=np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(box, connectivity=4)
+    out = []
+    for comp in range(1, n):  # 0 is the background
+        x, y, w, h, area = (int(v) for v in stats[comp])
+        full = np.zeros(mask.shape, bool)
+        full[y0:y1, x0:x1] = labels == comp
+        out.append((full, area, (x + x0, y + y0, x + x0 + w, y + y0 + h)))
+    return out
 
 
 def drop_duplicates(instances: list[Instance], max_iou: float) -> tuple[list[Instance], int]:
