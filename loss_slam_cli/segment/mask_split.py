@@ -199,7 +199,9 @@ def _best_plane(flat: np.ndarray, left: np.ndarray, shape: tuple[int, int], q: n
     d = np.einsum("ij,ij->i", normals, p0[good])
     flip = d > 0  # the camera's side positive: n . 0 - d > 0
     normals[flip], d[flip] = -normals[flip], -d[flip]
-    signed = q.astype(np.float32) @ normals.T.astype(np.float32) - d.astype(np.float32)  # (probe, hypotheses)
+    # (probe, hypotheses); a C-ordered right operand: numpy's matmul takes BLAS then (an F-ordered one, normals.T,
+    # ran a generic loop ~15x slower), the same values
+    signed = q.astype(np.float32) @ np.ascontiguousarray(normals.T, dtype=np.float32) - d.astype(np.float32)
     tol = tol_q.astype(np.float32)[:, None]
     behind = np.count_nonzero(signed < -tol, axis=0) / len(q)
     np.abs(signed, out=signed)

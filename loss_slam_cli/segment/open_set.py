@@ -78,6 +78,13 @@ def check_features(features: FrameFeatures) -> None:
         )
 
 
+def _salient_lut(salient: list[int], k: int) -> np.ndarray:
+    """(k,) bool: which cluster ids are salient (indexed by a label image: np.isin's result, ~20x faster)."""
+    lut = np.zeros(k, bool)
+    lut[salient] = True
+    return lut
+
+
 def segment_frame(
     rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, features: FrameFeatures, cfg: SegmentConfig
 ) -> tuple[list[Detection], OpenSetDebug]:
@@ -110,7 +117,7 @@ def segment_frame(
     region = region_rules(cfg.preset)
     rules = size_rules(features.load_shape, cfg.min_area, cfg.erosion_kernel, cfg.grabcut_roi_margin,
                        region.grabcut_max_pixels)
-    union = np.isin(label_image, salient) if region.grow_into_salient else None
+    union = _salient_lut(salient, clustering.k)[label_image] if region.grow_into_salient else None
     candidates: list[Instance] = []
     masks = [label_image == c for c in salient]
     refined_masks = refine_clusters(image, masks, rules.erosion_kernel, cfg.grabcut_iterations, cfg.seed,
