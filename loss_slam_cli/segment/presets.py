@@ -45,11 +45,13 @@ class RegionRules:
     mask_split: MaskSplitRules | None = None
 
 
+# GrabCut's working size: fast at 2,048 px (4,096 before session 6): ~0.65x the region part's CPU, the same recall
+# on the dev worlds; 1,024 px, and paper below 8,192 px, coarsened masks or lost recall (docs/segment.md, session 6)
 REGION_RULES: dict[str, RegionRules] = {
     "authors": RegionRules(),
     "paper": RegionRules(grabcut_max_pixels=8192, grow_into_salient=True, duplicate_iou=0.5,
                          mask_split=MaskSplitRules()),
-    "fast": RegionRules(grabcut_max_pixels=4096, grow_into_salient=True, duplicate_iou=0.5,
+    "fast": RegionRules(grabcut_max_pixels=2048, grow_into_salient=True, duplicate_iou=0.5,
                         mask_split=MaskSplitRules()),
 }
 
