@@ -45,7 +45,7 @@ from loss_slam_cli.feature_store import FrameFeatures
 from loss_slam_cli.segment.cluster import cluster_descriptors
 from loss_slam_cli.segment.open_set import segment_frame
 from loss_slam_cli.segment.oracle_features import load_shape_for, oracle_features
-from loss_slam_cli.segment.presets import apply_preset
+from loss_slam_cli.segment.presets import apply_preset, region_rules
 from loss_slam_cli.segment.resample import resize_nearest
 from loss_slam_cli.segment.size_rules import size_rules
 from loss_slam_cli.sim.path import loop_trajectory
@@ -287,6 +287,7 @@ def main(argv: list[str] | None = None) -> None:
         "goal": "<= 0.3 s/frame at the paper preset on 2 cores, k-means + GrabCut included",
         "quality": f"recall / precision at IoU >= {IOU_MATCH} against the sim's ground-truth masks",
         "configs": {name: asdict(cfg) for name, cfg in configs.items()},
+        "region_rules": {name: asdict(region_rules(cfg.preset)) for name, cfg in configs.items()},  # GrabCut's size, ...
         "results": merged,
     }
     write_text_atomic(out, json.dumps(doc, indent=2) + "\n")
