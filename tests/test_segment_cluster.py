@@ -3,7 +3,7 @@ import pytest
 
 from loss_slam_cli.errors import UsageError
 from loss_slam_cli.segment import cluster as cluster_module
-from loss_slam_cli.segment.cluster import cluster_descriptors, l2_normalise
+from loss_slam_cli.segment.cluster import cluster_descriptors, l2_normalise, zero_padded
 from loss_slam_cli.segment.saliency_vote import cluster_saliency, salient_clusters
 
 
@@ -112,7 +112,7 @@ def test_parallel_restarts_are_faiss_own_restart_loop_bit_for_bit(n_clusters, nr
     xn = l2_normalise(x)
     faiss.omp_set_num_threads(1)
     default = faiss.cvar.distance_compute_blas_threshold
-    faiss.cvar.distance_compute_blas_threshold = cluster_module._BLAS_FROM  # what cluster_descriptors runs faiss with
+    faiss.cvar.distance_compute_blas_threshold = cluster_module.blas_threshold(xn[::10])  # as cluster_descriptors
     try:
         km = faiss.Kmeans(32, one.k, niter=300, nredo=nredo, seed=0, min_points_per_centroid=1)
         km.train(np.ascontiguousarray(xn[::10]))
@@ -122,10 +122,63 @@ def test_parallel_restarts_are_faiss_own_restart_loop_bit_for_bit(n_clusters, nr
 
 
 def test_faiss_settings_are_restored_after_clustering():
-    # cluster_descriptors runs faiss on one thread with distances by BLAS; faiss' global settings are put back
+    # cluster_descriptors runs faiss on one thread with its own distance loop; faiss' global settings are put back
     import faiss
 
     x, _, _ = blobs(3, n=2000, dim=16, noise=0.5, seed=4)
     before = faiss.cvar.distance_compute_blas_threshold, faiss.omp_get_max_threads()
     cluster_descriptors(x, nredo=2, threads=2)
     assert (faiss.cvar.distance_compute_blas_threshold, faiss.omp_get_max_threads()) == before
+
+
+def sim_descriptors(seed: int = 8123) -> np.ndarray:
+    """Real descriptors: the classic encoder (45 dimensions, the offline default) on a view of a sim world."""
+    from loss_slam_cli.encoder.classic import ClassicEncoder, ClassicParams
+    from loss_slam_cli.sim.path import loop_trajectory
+    from loss_slam_cli.sim.render import default_intrinsics, render
+    from loss_slam_cli.sim.world import make_world
+
+    world = make_world(seed)
+    rgb, _, _ = render(world, loop_trajectory(3).poses()[1], default_intrinsics(320, 240), 320, 240,
+                       np.random.default_rng(seed))
+    dense = ClassicEncoder(ClassicParams(load_size=240, stride=4)).features(rgb)
+    return dense.descriptors.reshape(-1, dense.descriptors.shape[-1]).astype(np.float32)
+
+
+def test_zero_padding_appends_zero_columns_to_a_multiple_of_16():
+    x = np.arange(6, dtype=np.float64).reshape(2, 3)
+    p = zero_padded(x)
+    assert p.shape == (2, 16) and p.dtype == np.float32 and p.flags.c_contiguous
+    np.testing.assert_array_equal(p[:, :3], x)
+    assert not p[:, 3:].any()
+    assert zero_padded(np.ones((4, 32), np.float32)).shape == (4, 32)  # already whole registers (DINO's 384 too)
+    assert zero_padded(np.ones((4, 45), np.float32)).shape == (4, 48)  # the classic encoder
+
+
+@pytest.mark.parametrize("nredo,threads", [(3, 1), (4, 2)])
+def test_padded_trainings_make_plain_faiss_kmeans_fits_on_real_descriptors(nredo, threads):
+    # cluster_descriptors trains faiss on the vectors zero-padded to 48 floats; faiss.Kmeans with its defaults on
+    # the 45-dimensional vectors (its own distance loop, one thread), every descriptor then assigned by BLAS
+    # distances as cluster_descriptors assigns them, must give bit for bit the same fit at every k the elbow tried
+    import faiss
+
+    x = sim_descriptors()
+    assert x.shape[1] == 45 and len(x) > 2000
+    fit = cluster_descriptors(x, nredo=nredo, threads=threads)
+    assert fit.k >= 4 and fit.centroids.shape == (fit.k, 45)
+    xn = np.ascontiguousarray(l2_normalise(x))
+    train = np.ascontiguousarray(xn[::10])
+    faiss.omp_set_num_threads(1)
+    for k, ssd in enumerate(fit.ssd, start=1):
+        km = faiss.Kmeans(45, k, niter=300, nredo=nredo, seed=0, min_points_per_centroid=1)
+        km.train(train)
+        default = faiss.cvar.distance_compute_blas_threshold
+        faiss.cvar.distance_compute_blas_threshold = 20  # BLAS for the assignment of all descriptors
+        try:
+            sq_dist, labels = km.index.search(xn, 1)
+        finally:
+            faiss.cvar.distance_compute_blas_threshold = default
+        assert ssd == float(sq_dist.astype(np.float64).sum())
+        if k == fit.k:
+            np.testing.assert_array_equal(fit.centroids, l2_normalise(km.centroids))
+            np.testing.assert_array_equal(fit.labels, labels[:, 0])

@@ -14,7 +14,14 @@ vectors, and a perfect fit (SSD[k-1] ~ 0, float rounding) stops the search at k 
 left to explain.
 
 Cost: faiss 1.16 ends a run once it has converged, so `niter` is only a cap (these small training sets
-converge in a few iterations); each of the `nredo` restarts costs a full run, for every k tried.
+converge in 10-25 iterations); each of the `nredo` restarts costs a full run, for every k tried. Almost all
+of a run is faiss' nearest-centroid search, one distance per (training vector, centroid) pair. The trainings
+run faiss' own distance loop (fvec_L2sqr; BLAS's top-1 scan is scalar below 16 centroids) on the training
+vectors zero-padded to a multiple of 16 floats, whole AVX-512 registers (45 classic dimensions -> 48): the same
+squared distances up to float rounding, and ~0.8x the k-means time; the centroids, k, clusters and instances
+bit-identical to BLAS distances on the 45 dimensions on every benchmark and dev frame measured (docs/segment.md,
+"k-means cost"). The assignment of all descriptors (the labels and SSD) is unchanged: BLAS on the vectors as
+they are.
 
 Restarts in parallel, same result: faiss' restart r of a `nredo` run is a one-restart run seeded
 seed + r * 15486557, and the best (lowest final objective, the first on a tie) is kept. When faiss does not
@@ -37,7 +44,7 @@ ELBOW_PICKS = ("stop", "previous")
 # Mean squared distance (unit vectors) below which a fit is perfect: FAISS computes |x|^2 + |c|^2 - 2 x.c
 # in float32, so identical vectors come out ~1e-6 apart; real descriptors are ~0.1 from their centroid.
 _PERFECT_FIT = 1e-5
-_BLAS_FROM = 20  # queries from which faiss computes distances with BLAS (the default of earlier faiss releases)
+_PAD_TO = 16  # floats: faiss' AVX-512 distance loop takes 16 at a time
 
 
 @dataclass
@@ -61,6 +68,17 @@ def l2_normalise(x: np.ndarray, axis: int = -1) -> np.ndarray:
     return x / np.maximum(norm, np.float32(1e-12))
 
 
+def padded_width(dim: int, multiple: int = _PAD_TO) -> int:
+    return -(-dim // multiple) * multiple
+
+
+def zero_padded(x: np.ndarray, multiple: int = _PAD_TO) -> np.ndarray:
+    """(N, D) as C-contiguous float32 with zero columns appended up to a multiple of `multiple`."""
+    out = np.zeros((len(x), padded_width(x.shape[1], multiple)), np.float32)
+    out[:, : x.shape[1]] = x
+    return out
+
+
 _REDO_SEED_STEP = 15486557  # faiss Clustering: restart r draws its initial centroids with seed + 1 + r * this
 _MAX_POINTS_PER_CENTROID = 256  # faiss' default: larger training sets are subsampled to k * this
 
@@ -79,16 +97,25 @@ def _train(train: np.ndarray, k: int, niter: int, nredo: int, seed: int) -> tupl
     return faiss.vector_to_array(clus.centroids).reshape(k, -1), float(stats.at(stats.size() - 1).obj)
 
 
+def blas_threshold(train: np.ndarray) -> int:
+    """faiss' distance_compute_blas_threshold for this (N, D) training set. faiss 1.16 computes distances with
+    BLAS when queries x dimensions reach it (measured): its own loop for the trainings (N padded vectors or a
+    subsample), BLAS for the assignment of all descriptors (train_every x as many queries)."""
+    return len(train) * padded_width(train.shape[1]) + 1
+
+
 def _kmeans(train: np.ndarray, everything: np.ndarray, k: int, niter: int, nredo: int, seed: int, pool):
-    """faiss k-means with nredo restarts (in `pool` when given and faiss would not subsample), then every
-    descriptor's nearest centroid: (centroids, labels, SSD)."""
+    """faiss k-means with nredo restarts (in `pool` when given and faiss would not subsample) on the zero-padded
+    training vectors, then every descriptor's nearest centroid: (centroids, labels, SSD)."""
     import faiss
 
+    padded = zero_padded(train)
     if pool is None or nredo == 1 or k * _MAX_POINTS_PER_CENTROID < len(train):
-        centroids, _ = _train(train, k, niter, nredo, seed)
+        centroids, _ = _train(padded, k, niter, nredo, seed)
     else:
-        runs = list(pool.map(lambda r: _train(train, k, niter, 1, seed + r * _REDO_SEED_STEP), range(nredo)))
+        runs = list(pool.map(lambda r: _train(padded, k, niter, 1, seed + r * _REDO_SEED_STEP), range(nredo)))
         centroids = runs[int(np.argmin([obj for _, obj in runs]))][0]
+    centroids = np.ascontiguousarray(centroids[:, : train.shape[1]])
     index = faiss.IndexFlatL2(train.shape[1])
     index.add(centroids)
     sq_dist, labels = index.search(everything, 1)
@@ -145,9 +172,9 @@ def cluster_descriptors(
     train = np.ascontiguousarray(x[::train_every])
     previous_threads, previous_blas = faiss.omp_get_max_threads(), faiss.cvar.distance_compute_blas_threshold
     faiss.omp_set_num_threads(1)  # the searches too: one thread, as in every training
-    # distances by BLAS (faiss uses it from this many queries on; its default, 128,000, is above every training
-    # set here): ~10 % less k-means time, the same k and clusters on the benchmark frames (docs/segment.md)
-    faiss.cvar.distance_compute_blas_threshold = _BLAS_FROM
+    # faiss computes distances with BLAS from this many queries on: the trainings below it (faiss' own loop), the
+    # assignment of all descriptors above it (BLAS, as since session 4; module docstring)
+    faiss.cvar.distance_compute_blas_threshold = blas_threshold(train)
     pool = ThreadPoolExecutor(threads) if threads > 1 else None
     try:
         fits: list[tuple[np.ndarray, np.ndarray]] = []
