@@ -118,8 +118,29 @@ def _kmeans(train: np.ndarray, everything: np.ndarray, k: int, niter: int, nredo
     centroids = np.ascontiguousarray(centroids[:, : train.shape[1]])
     index = faiss.IndexFlatL2(train.shape[1])
     index.add(centroids)
-    sq_dist, labels = index.search(everything, 1)
+    sq_dist, labels = _assign(index, everything, pool)
     return centroids, labels[:, 0].astype(np.int64), float(sq_dist.astype(np.float64).sum())
+
+
+def _search(index, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    import faiss
+
+    faiss.omp_set_num_threads(1)  # per thread, as in _train
+    return index.search(rows, 1)
+
+
+def _assign(index, everything: np.ndarray, pool) -> tuple[np.ndarray, np.ndarray]:
+    """index.search(everything, 1), faiss' BLAS query blocks (distance_compute_blas_query_bs rows, each a BLAS
+    product of its own in faiss) searched on the pool's threads: bit-identical to the one search."""
+    import faiss
+
+    block = faiss.cvar.distance_compute_blas_query_bs
+    starts = range(0, len(everything), block)
+    last_by_blas = (len(everything) - starts[-1]) * everything.shape[1] >= faiss.cvar.distance_compute_blas_threshold
+    if pool is None or len(starts) == 1 or not last_by_blas:
+        return index.search(everything, 1)
+    parts = list(pool.map(lambda start: _search(index, everything[start:start + block]), starts))
+    return np.concatenate([d for d, _ in parts]), np.concatenate([i for _, i in parts])
 
 
 def _faiss_gpu_kmeans(train: np.ndarray, everything: np.ndarray, k: int, niter: int, nredo: int, seed: int, pool=None):
