@@ -95,13 +95,14 @@ def test_saliency_vote_uses_the_cluster_mean():
     assert salient_clusters(mean, 0.05) == [0, 1, 2]
 
 
-@pytest.mark.parametrize("n_clusters,nredo", [(3, 4), (6, 3)])
-def test_parallel_restarts_are_faiss_own_restart_loop_bit_for_bit(n_clusters, nredo):
+@pytest.mark.parametrize("n_clusters,nredo,n", [(3, 4, 4000), (6, 3, 4000), (2, 4, 10000)])
+def test_parallel_restarts_are_faiss_own_restart_loop_bit_for_bit(n_clusters, nredo, n):
     # the restarts run as one-restart faiss runs (threads > 1) must keep exactly what faiss' nredo loop keeps,
-    # for every k the elbow tries (k <= 3 here is subsampled by faiss and runs its own loop)
+    # for every k the elbow tries, those faiss subsamples included (k * 256 below the training set: k = 1 of 400
+    # training vectors, k <= 3 of 1000)
     import faiss
 
-    x, _, _ = blobs(n_clusters, n=4000, dim=32, noise=0.6, seed=3)
+    x, _, _ = blobs(n_clusters, n=n, dim=32, noise=0.6, seed=3)
     one = cluster_descriptors(x, nredo=nredo, threads=1)
     two = cluster_descriptors(x, nredo=nredo, threads=2)
     three = cluster_descriptors(x, nredo=nredo, threads=3)

@@ -25,10 +25,11 @@ they are.
 
 Restarts in parallel, same result: faiss' restart r of a `nredo` run is a one-restart run seeded
 seed + r * 15486557, and the best (lowest final objective, the first on a tie) is kept. When faiss does not
-subsample the training set (k * max_points_per_centroid >= its size; the subsample is drawn from the seed)
-the restarts are run here as one-restart runs on `threads` threads, each on one OpenMP thread, and the same
-best is kept: the centroids are bit-identical to faiss' own nredo loop, whatever the thread count
-(tests/test_segment_cluster.py). Smaller k (subsampled) run faiss' loop on one thread.
+subsample the training set (k * max_points_per_centroid >= its size) the restarts are run here as one-restart
+runs on `threads` threads, each on one OpenMP thread, and the same best is kept: the centroids are bit-identical
+to faiss' own nredo loop, whatever the thread count (tests/test_segment_cluster.py). Smaller k, which faiss
+subsamples (k * max_points_per_centroid rows in the order of its rand_perm drawn from the seed), are subsampled
+here the same way first, then run as the others.
 """
 
 from __future__ import annotations
@@ -104,15 +105,29 @@ def blas_threshold(train: np.ndarray) -> int:
     return len(train) * padded_width(train.shape[1]) + 1
 
 
+def _faiss_subsample(train: np.ndarray, k: int, seed: int) -> np.ndarray:
+    """The training vectors faiss' Clustering keeps for k centroids: all of them, or, above k *
+    max_points_per_centroid, that many rows in the order of its rand_perm(len(train), seed)."""
+    import faiss
+
+    keep = k * _MAX_POINTS_PER_CENTROID
+    if len(train) <= keep:
+        return train
+    perm = np.empty(len(train), np.int32)
+    faiss.rand_perm(faiss.swig_ptr(perm), len(train), seed)
+    return np.ascontiguousarray(train[perm[:keep]])
+
+
 def _kmeans(train: np.ndarray, everything: np.ndarray, k: int, niter: int, nredo: int, seed: int, pool):
     """faiss k-means with nredo restarts (in `pool` when given and faiss would not subsample) on the zero-padded
     training vectors, then every descriptor's nearest centroid: (centroids, labels, SSD)."""
     import faiss
 
     padded = zero_padded(train)
-    if pool is None or nredo == 1 or k * _MAX_POINTS_PER_CENTROID < len(train):
+    if pool is None or nredo == 1:
         centroids, _ = _train(padded, k, niter, nredo, seed)
     else:
+        padded = _faiss_subsample(padded, k, seed)
         runs = list(pool.map(lambda r: _train(padded, k, niter, 1, seed + r * _REDO_SEED_STEP), range(nredo)))
         centroids = runs[int(np.argmin([obj for _, obj in runs]))][0]
     centroids = np.ascontiguousarray(centroids[:, : train.shape[1]])
