@@ -10,12 +10,12 @@ frame, this tree's `cluster_descriptors` and the other tree's (its cluster.py lo
 the other, alternating which goes first: CPU time per frame (process_time, both threads), their ratio (median of the
 per-frame ratios), and the frames whose clustering is bit-identical (k, labels, centroids and SSD at every k tried).
 
-Where this tree's time goes (one more run per frame, each faiss training timed on its own thread): the trainings run
-in parallel (the restarts of one k on `threads` threads) and the rest (k <= 3, which faiss subsamples and trains in
-its own restart loop, the assignment of all descriptors per k, Python): `two_core_wall_estimate` is the rest plus,
-per k, the restarts greedily scheduled on `threads` idle cores in submission order, i.e. the wall time this tree
-would take on an idle machine (this project's machine is shared: measured wall times only tell the load). Also the
-Lloyd iterations per restart (faiss stops a run once its objective repeats).
+Where the time goes (one more run per frame and tree, each faiss training and assignment block timed on its own
+thread): the parts that run in parallel (per k: the one-restart trainings on `threads` threads, and in this tree the
+assignment's 4,096-descriptor blocks) and the rest (faiss' own restart loops on the calling thread, Python).
+`two_core_wall_estimate` is the rest plus, per k, those tasks greedily scheduled on `threads` idle cores in
+submission order: the wall time on an idle machine (this project's machine is shared; measured wall times there
+mostly tell the load). Also the Lloyd iterations per restart (faiss stops a run once its objective repeats).
 """
 
 from __future__ import annotations
@@ -84,44 +84,60 @@ def schedule(durations: list[float], threads: int) -> float:
 
 
 def where_time_goes(cluster, x: np.ndarray, opts: dict) -> dict:
-    """One run with every faiss training timed on its thread: the parallel and serial parts, iterations."""
-    import faiss
+    """One run with every faiss training and assignment block timed on its thread (CPU): the parts run in parallel
+    (one-restart trainings and assignment blocks, per k) and the rest, and the 2-core wall estimate from them."""
+    tasks: dict[tuple[int, str], list[float]] = {}  # (k, "train" / "assign") -> CPU seconds of each parallel task
+    serial = []
+    original_train, original_search = cluster._train, getattr(cluster, "_search", None)
 
-    trainings: list[tuple[int, int, float]] = []  # (k, nredo of the call, CPU seconds on its thread)
-    original = cluster._train
-
-    def timed(train, k, niter, nredo, seed):
+    def timed_train(train, k, niter, nredo, seed):
         c0 = time.thread_time()
-        out = original(train, k, niter, nredo, seed)
-        trainings.append((k, nredo, time.thread_time() - c0))
+        out = original_train(train, k, niter, nredo, seed)
+        seconds = time.thread_time() - c0
+        if nredo == 1 and opts["nredo"] > 1:
+            tasks.setdefault((k, "train"), []).append(seconds)
+        else:
+            serial.append(seconds)  # faiss' own restart loop, on the calling thread
         return out
 
-    cluster._train = timed
+    def timed_search(index, rows):
+        c0 = time.thread_time()
+        out = original_search(index, rows)
+        tasks.setdefault((index.ntotal, "assign"), []).append(time.thread_time() - c0)
+        return out
+
+    cluster._train = timed_train
+    if original_search is not None:
+        cluster._search = timed_search
     try:
         c0 = time.process_time()
         fit = cluster.cluster_descriptors(x, **opts)
         total = time.process_time() - c0
     finally:
-        cluster._train = original
-    parallel = [t for t in trainings if t[1] == 1 and opts["nredo"] > 1]
-    in_pool = sum(t[2] for t in parallel)
-    by_k: dict[int, list[float]] = {}
-    for k, _, seconds in parallel:
-        by_k.setdefault(k, []).append(seconds)
-    wall = total - in_pool + sum(schedule(v, opts["threads"]) for v in by_k.values())
-    # iterations per restart, from one-restart faiss runs of the same training set (as the pool runs them)
-    iterations = []
+        cluster._train = original_train
+        if original_search is not None:
+            cluster._search = original_search
+    parallel = sum(sum(v) for v in tasks.values())
+    wall = total - parallel + sum(schedule(v, opts["threads"]) for v in tasks.values())
+    return {"cpu": total, "parallel": parallel, "rest": total - parallel, "wall_estimate": wall, "k": fit.k,
+            "trainings": sum(len(v) for key, v in tasks.items() if key[1] == "train") + len(serial)}
+
+
+def iterations(cluster, x: np.ndarray, opts: dict, ks: range) -> list[int]:
+    """Lloyd iterations of every one-restart faiss run of k in ks (as the threads run them)."""
+    import faiss
+
     train = cluster.zero_padded(np.ascontiguousarray(cluster.l2_normalise(x)[:: opts["train_every"]]))
     faiss.omp_set_num_threads(1)
-    for k in sorted(by_k):
+    out = []
+    for k in ks:
         for r in range(opts["nredo"]):
             clus = faiss.Clustering(train.shape[1], k)
             clus.niter, clus.nredo, clus.seed = opts["niter"], 1, opts["seed"] + r * 15486557
             clus.min_points_per_centroid = 1
             clus.train(train, faiss.IndexFlatL2(train.shape[1]))
-            iterations.append(clus.iteration_stats.size())
-    return {"cpu": total, "in_pool": in_pool, "rest": total - in_pool, "wall_estimate": wall, "k": fit.k,
-            "trainings": len(trainings), "iterations": iterations}
+            out.append(clus.iteration_stats.size())
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -157,8 +173,10 @@ def main(argv: list[str] | None = None) -> None:
                 fits[name] = (this if name == "this" else other).cluster_descriptors(x, **opts)
                 cpu[name].append(time.process_time() - c0)
             same += identical(fits["this"], fits["other"])
-        parts = [where_time_goes(this, x, opts) for x in frames.values()]
-        its = np.concatenate([p["iterations"] for p in parts])
+        parts = {name: [where_time_goes(module, x, opts) for x in frames.values()]
+                 for name, module in (("this", this), ("other", other))}
+        its = np.concatenate([iterations(this, x, opts, range(4, p["k"] + 1)) for x, p in
+                              zip(frames.values(), parts["this"])])
         results[preset] = {
             "options": opts,
             "frames": len(frames),
@@ -166,16 +184,15 @@ def main(argv: list[str] | None = None) -> None:
             "cpu_seconds_per_frame_median": {n: round(float(np.median(v)), 4) for n, v in cpu.items()},
             "cpu_ratio_this_over_other (median of per-frame ratios)":
                 round(float(np.median(np.divide(cpu["this"], cpu["other"]))), 3),
-            "this_tree": {
-                "k_median": float(np.median([p["k"] for p in parts])),
-                "faiss_trainings_per_frame_median": float(np.median([p["trainings"] for p in parts])),
-                "iterations_per_restart (mean, median, max), k >= 4":
-                    [round(float(its.mean()), 1), float(np.median(its)), int(its.max())] if len(its) else None,
-                "cpu_in_parallel_restarts_median": round(float(np.median([p["in_pool"] for p in parts])), 4),
-                "cpu_serial_rest_median (k <= 3, assignments, Python)":
-                    round(float(np.median([p["rest"] for p in parts])), 4),
-                "two_core_wall_estimate_median": round(float(np.median([p["wall_estimate"] for p in parts])), 4),
-            },
+            "where_the_time_goes (medians; CPU s per frame)": {name: {
+                "k": float(np.median([p["k"] for p in ps])),
+                "faiss_training_calls": float(np.median([p["trainings"] for p in ps])),
+                "cpu_in_parallel_tasks (restarts, assignment blocks)": round(float(np.median([p["parallel"] for p in ps])), 4),
+                "cpu_rest (serial: faiss' own restart loops, Python)": round(float(np.median([p["rest"] for p in ps])), 4),
+                "two_core_wall_estimate": round(float(np.median([p["wall_estimate"] for p in ps])), 4),
+            } for name, ps in parts.items()},
+            "iterations_per_restart_this_tree (mean, median, max; k >= 4)":
+                [round(float(its.mean()), 1), float(np.median(its)), int(its.max())] if len(its) else None,
             "load_average": list(os.getloadavg()),
         }
         print(preset, json.dumps(results[preset]), flush=True)

@@ -18,10 +18,9 @@ converge in 10-25 iterations); each of the `nredo` restarts costs a full run, fo
 of a run is faiss' nearest-centroid search, one distance per (training vector, centroid) pair. The trainings
 run faiss' own distance loop (fvec_L2sqr; BLAS's top-1 scan is scalar below 16 centroids) on the training
 vectors zero-padded to a multiple of 16 floats, whole AVX-512 registers (45 classic dimensions -> 48): the same
-squared distances up to float rounding, and ~0.8x the k-means time; the centroids, k, clusters and instances
-bit-identical to BLAS distances on the 45 dimensions on every benchmark and dev frame measured (docs/segment.md,
-"k-means cost"). The assignment of all descriptors (the labels and SSD) is unchanged: BLAS on the vectors as
-they are.
+squared distances up to float rounding, ~0.8x the k-means CPU time of BLAS distances on the 45 dimensions, and
+the same k on every benchmark and dev frame measured (docs/segment.md, "k-means cost, session 6"). The
+assignment of all descriptors (labels, SSD) is BLAS on the vectors as they are.
 
 Restarts in parallel, same result: faiss' restart r of a `nredo` run is a one-restart run seeded
 seed + r * 15486557, and the best (lowest final objective, the first on a tie) is kept. When faiss does not
