@@ -69,6 +69,7 @@ def l2_normalise(x: np.ndarray, axis: int = -1) -> np.ndarray:
 
 
 def padded_width(dim: int, multiple: int = _PAD_TO) -> int:
+    """dim rounded up to a multiple of `multiple`."""
     return -(-dim // multiple) * multiple
 
 
@@ -118,8 +119,8 @@ def _faiss_subsample(train: np.ndarray, k: int, seed: int) -> np.ndarray:
 
 
 def _kmeans(train: np.ndarray, everything: np.ndarray, k: int, niter: int, nredo: int, seed: int, pool):
-    """faiss k-means with nredo restarts (in `pool` when given and faiss would not subsample) on the zero-padded
-    training vectors, then every descriptor's nearest centroid: (centroids, labels, SSD)."""
+    """faiss k-means with nredo restarts (in `pool` when given, subsampled first as faiss subsamples) on the
+    zero-padded training vectors, then every descriptor's nearest centroid: (centroids, labels, SSD)."""
     import faiss
 
     padded = zero_padded(train)
@@ -207,8 +208,8 @@ def cluster_descriptors(
     train = np.ascontiguousarray(x[::train_every])
     previous_threads, previous_blas = faiss.omp_get_max_threads(), faiss.cvar.distance_compute_blas_threshold
     faiss.omp_set_num_threads(1)  # the searches too: one thread, as in every training
-    # faiss computes distances with BLAS from this many queries on: the trainings below it (faiss' own loop), the
-    # assignment of all descriptors above it (BLAS, as since session 4; module docstring)
+    # faiss computes distances with BLAS from this many queries x dimensions on: the trainings below it (faiss' own
+    # loop), the assignment of all descriptors above it (BLAS, as since session 4; module docstring)
     faiss.cvar.distance_compute_blas_threshold = blas_threshold(train)
     pool = ThreadPoolExecutor(threads) if threads > 1 else None
     try:
