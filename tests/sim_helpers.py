@@ -2,12 +2,22 @@
 
 import numpy as np
 
-from loss_slam_cli.sim.path import camera_pose
-from loss_slam_cli.sim.render import RenderParams
-from loss_slam_cli.sim.world import Appearance, SimObject, World
+from loss_slam_cli.sim.path import camera_pose, loop_trajectory
+from loss_slam_cli.sim.render import RenderParams, default_intrinsics, render
+from loss_slam_cli.sim.world import Appearance, SimObject, World, make_world
 
 NOISE_FREE = RenderParams(rgb_noise=0.0, depth_noise=(0.0, 0.0, 0.4), dropout=0.0, edge_dropout=0.0,
                           grazing_angle=90.0, max_range=20.0, min_range=0.0, disparity_step=0.0)
+
+
+def photo_room_view(keyframe: int, width: int, height: int):
+    """Sim world 7 with photographed room surfaces seen from keyframe `keyframe` of a 20-frame loop:
+    (world, pose, K, rgb, depth, ids as int64)."""
+    world = make_world(7, room_texture="photo")
+    K = default_intrinsics(width, height)
+    pose = loop_trajectory(20, loops=1).poses()[keyframe]
+    rgb, depth, ids = render(world, pose, K, width, height, np.random.default_rng(4))
+    return world, pose, K, rgb, depth, ids.astype(np.int64)
 
 
 def one_object_world(obj: SimObject | None, pattern: str = "checker") -> World:

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 import loss_slam_cli.segment.open_set as open_set
-import loss_slam_cli.sim.render as sim
 from loss_slam_cli.config import SegmentConfig
 from loss_slam_cli.segment.instances import Instance
 from loss_slam_cli.segment.mask_split import MaskSplitRules, split_mask
@@ -18,8 +17,7 @@ from loss_slam_cli.segment.oracle_features import oracle_features
 from loss_slam_cli.segment.presets import apply_preset, region_rules
 from loss_slam_cli.segment.resample import resize_nearest
 from loss_slam_cli.segment.surface_rules import SurfaceRules
-from loss_slam_cli.sim.path import loop_trajectory
-from loss_slam_cli.sim.world import make_world
+from sim_helpers import photo_room_view
 
 WIDTH, HEIGHT = 320, 240
 LOAD = (350, 467)
@@ -30,11 +28,8 @@ MIXED = 990  # the id of the region that covers both and the floor between
 @pytest.fixture(scope="module")
 def view():
     """World 7 with photographed room surfaces, keyframe 18 of a 20-frame loop."""
-    world = make_world(7, room_texture="photo")
-    K = sim.default_intrinsics(WIDTH, HEIGHT)
-    pose = loop_trajectory(20, loops=1).poses()[18]
-    rgb, depth, ids = sim.render(world, pose, K, WIDTH, HEIGHT, np.random.default_rng(4))
-    return rgb, depth, ids.astype(np.int64), K
+    _, _, K, rgb, depth, ids = photo_room_view(18, WIDTH, HEIGHT)
+    return rgb, depth, ids, K
 
 
 def _hull(mask: np.ndarray) -> np.ndarray:

@@ -13,8 +13,7 @@ from loss_slam_cli.segment.oracle_features import oracle_features
 from loss_slam_cli.segment.presets import apply_preset
 from loss_slam_cli.segment.resample import resize_nearest
 from loss_slam_cli.segment.surface_rules import SurfaceRules, fit_surface, is_room_surface, surface_rules
-from loss_slam_cli.sim.path import loop_trajectory
-from loss_slam_cli.sim.world import make_world
+from sim_helpers import photo_room_view
 
 WIDTH, HEIGHT = 320, 240
 FLOOR, WEST, EAST = 4, 0, 1  # sim/render.py room faces
@@ -45,13 +44,10 @@ def _patch(face_mask: np.ndarray, size: int, clear: int = 0) -> np.ndarray:
 @pytest.fixture(scope="module")
 def view():
     """World 7 with photographed room surfaces, a view with objects standing on the floor."""
-    world = make_world(7, room_texture="photo")
-    K = sim.default_intrinsics(WIDTH, HEIGHT)
-    pose = loop_trajectory(20, loops=1).poses()[4]
-    rgb, depth, ids = sim.render(world, pose, K, WIDTH, HEIGHT, np.random.default_rng(4))
+    world, pose, K, rgb, depth, ids = photo_room_view(4, WIDTH, HEIGHT)
     face = sim.cast(world, pose, K, WIDTH, HEIGHT).face
     room = ids == 0
-    return rgb, depth, ids.astype(np.int64), face, room, K
+    return rgb, depth, ids, face, room, K
 
 
 def test_floor_and_wall_patches_are_room_surface_objects_are_not(view):
