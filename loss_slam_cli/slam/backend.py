@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import gtsam
@@ -403,10 +403,8 @@ class Backend:
         self._touched.discard(j)
 
     def _revive(self, i: int, new: range) -> None:
-        gates, lmap = self.params.gates, self._map
-        if gates.alpha_unambiguous is not None:  # revival already needs the place free of live landmarks
-            gates = replace(gates, alpha=min(gates.alpha, gates.alpha_unambiguous))
-        for r in revivals(self._graph, lmap, new, gates, self.params.revival):
+        lmap = self._map
+        for r in revivals(self._graph, lmap, new, self.params.gates, self.params.revival):
             gt = {r.new: self._majority_object(r.new), r.dormant: self._majority_object(r.dormant, self._dormant_obs[r.dormant])}
             for o in self._dormant_obs.pop(r.dormant):
                 self._observations[o].landmark = r.new

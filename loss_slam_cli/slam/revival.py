@@ -6,7 +6,9 @@ at the edge of the view): each sighting makes a tentative landmark that is never
 landmark therefore stays dormant for `revive_window` seconds (its factors are out of iSAM2 and no detection
 is gated against it: it pulls nothing), and each landmark a keyframe makes is tested, after that keyframe's
 iSAM2 update, against the dormant landmarks within the search radius:
-1. latent gate: cos(latent_new, latent_dormant) > alpha (skipped with geometric_only);
+1. latent gate: cos(latent_new, latent_dormant) > alpha, or > alpha_unambiguous where that is set and lower
+   (the place must be free of live landmarks anyway, below: the lone-match rule's case); skipped with
+   geometric_only;
 2. position gate: with d = p_new - p_dormant and S = Sigma_new + Sigma_dormant (the new landmark's marginal
    now, the dormant one's when it was discarded; their correlation through the trajectory is unknown and
    left out, which can only widen S), D^2 = d^T S^-1 d < chi2.ppf(beta, 3).
@@ -56,12 +58,13 @@ class Revival:
 def revivals(graph: IncrementalGraph, lmap: LandmarkMap, new: Iterable[int], gates: GateParams, params: RevivalParams) -> list[Revival]:
     """(new landmark, dormant landmark) pairs passing both gates; each dormant one at most once, to the new
     landmark it fits best (smallest D^2, ties by ids: deterministic)."""
+    threshold = gates.alpha if gates.alpha_unambiguous is None else min(gates.alpha, gates.alpha_unambiguous)
     found = []
     for j in sorted(new):
         p = graph.point(j)
         ids = lmap.dormant.query(p, params.radius)
         cos = lmap.latents(ids) @ lmap.latent(j) if ids else np.zeros(0)
-        keep = np.ones(len(ids), dtype=bool) if gates.geometric_only else cos > gates.alpha
+        keep = np.ones(len(ids), dtype=bool) if gates.geometric_only else cos > threshold
         near = [(k, float(c)) for k, c, ok in zip(ids, cos, keep) if ok]
         if not near or _on_the_map(graph, lmap, j, p, params):
             continue
