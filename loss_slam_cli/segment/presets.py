@@ -45,7 +45,7 @@ class RegionRules:
     mask_split: MaskSplitRules | None = None
 
 
-# GrabCut's working size: fast at 2,048 px (4,096 before session 6): ~0.65x the region part's CPU, the same recall
+# GrabCut's working size: fast at 2,048 px (4,096 before session 6): ~0.55x the CPU outside k-means, the same recall
 # on the dev worlds; 1,024 px, and paper below 8,192 px, coarsened masks or lost recall (docs/segment.md, session 6)
 REGION_RULES: dict[str, RegionRules] = {
     "authors": RegionRules(),
