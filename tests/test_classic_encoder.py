@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -201,3 +203,42 @@ def test_descriptors_are_the_plain_formula():
     desc = np.concatenate(blocks, axis=-1).astype(np.float32)
     desc /= np.maximum(np.linalg.norm(desc, axis=-1, keepdims=True), 1e-8)
     np.testing.assert_array_equal(ClassicEncoder(p).features(rgb).descriptors, desc)
+
+
+def test_the_offline_encoder_runs_without_importing_torch(tmp_path):
+    """`auto` without DINO weights is the classic encoder, which needs no torch: choosing it and extracting with it
+    must not pay torch's import (seconds of CPU)."""
+    import subprocess
+    import sys
+
+    sample = Path(__file__).resolve().parents[1] / "sample_data" / "sim_room"
+    script = (
+        "import sys\n"
+        "from loss_slam_cli.cli import main\n"
+        f"sys.argv = ['loss-slam', 'extract', {str(sample)!r}, '--run', {str(tmp_path / 'run')!r}, '--every', '40']\n"
+        "try:\n    main()\nexcept SystemExit as exc:\n    assert not exc.code, exc.code\n"
+        "print('torch imported' if 'torch' in sys.modules else 'no torch')\n"
+    )
+    env = {**__import__("os").environ, "TORCH_HOME": str(tmp_path / "empty_torch_home")}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "no torch"
+    assert (tmp_path / "run" / "features" / "frame_000000.npz").is_file()
+
+
+def test_the_hub_cache_folder_follows_torchs_rules_without_torch(monkeypatch, tmp_path):
+    import sys
+
+    import torch
+
+    from loss_slam_cli.encoder import official
+
+    for env in ({"TORCH_HOME": str(tmp_path / "th")}, {"XDG_CACHE_HOME": str(tmp_path / "xdg")}, {}):
+        monkeypatch.delenv("TORCH_HOME", raising=False)
+        monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+        for key, value in env.items():
+            monkeypatch.setenv(key, value)
+        with_torch = official.hub_checkpoint_dir()
+        monkeypatch.delitem(sys.modules, "torch")
+        assert official.hub_checkpoint_dir() == with_torch == Path(torch.hub.get_dir()) / "checkpoints"
+        monkeypatch.setitem(sys.modules, "torch", torch)

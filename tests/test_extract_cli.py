@@ -13,7 +13,7 @@ import pytest
 
 from extract_helpers import save_checkpoint, store_bytes, tiny_vit, vits8_file, write_tum_folder  # noqa: F401
 from loss_slam_cli.cli import main
-from loss_slam_cli.encoder import weights
+from loss_slam_cli.encoder import official
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +108,7 @@ def test_naming_a_dino_encoder_downloads_its_weights(tmp_path, vits8_file, capsy
     release = tmp_path / "release" / "dino_deitsmall8_pretrain"
     release.mkdir(parents=True)
     shutil.copyfile(vits8_file, release / "dino_deitsmall8_pretrain.pth")
-    monkeypatch.setattr(weights, "DINO_URL_ROOT", (tmp_path / "release").as_uri() + "/")
+    monkeypatch.setattr(official, "DINO_URL_ROOT", (tmp_path / "release").as_uri() + "/")
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch_home"))
     data = write_tum_folder(tmp_path / "tum", n=1)
     code, _, err = cli(capsys, "extract", data, "--out", tmp_path / "offline", "--no-progress")

@@ -10,7 +10,7 @@ import torch
 
 from extract_helpers import save_checkpoint, tiny_vit, vits8_file  # noqa: F401 (a fixture)
 from loss_slam_cli.config import ExtractConfig
-from loss_slam_cli.encoder import weights
+from loss_slam_cli.encoder import official, weights
 from loss_slam_cli.encoder.registry import build_encoder
 from loss_slam_cli.encoder.weights import MissingWeightsError, read_checkpoint, resolve_official
 from loss_slam_cli.errors import InputError
@@ -116,7 +116,7 @@ def test_download_fetches_the_official_file_name_into_the_hub_cache(tmp_path, to
     (release / "dino_deitsmall8_pretrain").mkdir(parents=True)
     source = release / "dino_deitsmall8_pretrain" / "dino_deitsmall8_pretrain.pth"
     shutil.copyfile(vits8_file, source)
-    monkeypatch.setattr(weights, "DINO_URL_ROOT", release.as_uri() + "/")
+    monkeypatch.setattr(official, "DINO_URL_ROOT", release.as_uri() + "/")
     encoder = build_encoder(ExtractConfig(download=True))
     cached = torch_home / "hub" / "checkpoints" / "dino_deitsmall8_pretrain.pth"
     assert cached.read_bytes() == source.read_bytes()

@@ -26,8 +26,8 @@ from loss_slam_cli.encoder.preprocess import load_shape, normalize, resize_neare
 from loss_slam_cli.encoder.presets import dino_presets
 from loss_slam_cli.encoder.registry import register_encoder
 from loss_slam_cli.encoder.vit import FACETS, VisionTransformer
+from loss_slam_cli.encoder.official import OFFICIAL_MODELS
 from loss_slam_cli.encoder.weights import (
-    OFFICIAL_MODELS,
     Checkpoint,
     arch_from_state_dict,
     load_into,

@@ -9,6 +9,7 @@ always the same frames), so a redone frame is computed exactly as it was the fir
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -197,12 +198,12 @@ def plan_extraction(
 def build_manifest(
     source: FrameSource, info: EncoderInfo, cfg: ExtractConfig, frames: list[int], timestamps: list[float]
 ) -> dict[str, Any]:
-    import torch
-
     parameters = asdict(cfg)
     runtime = {name: parameters.pop(name) for name in RUNTIME_FIELDS}
     runtime["weights"] = info.weights_origin if info.weights_origin is not None else {"path": cfg.weights}
-    runtime.update(torch=torch.__version__, threads=torch.get_num_threads())
+    torch = sys.modules.get("torch")  # loaded by the encoders that run on it, never just for this record
+    if torch is not None:
+        runtime.update(torch=torch.__version__, threads=torch.get_num_threads())
     description = {"name": info.name, **info.description}  # every encoder's manifest names it
     return {
         "format": MANIFEST_FORMAT,

@@ -1,8 +1,8 @@
 """Encoders by name: `register_encoder(name, factory, presets)` and `build_encoder(cfg)`.
 
 A factory takes the `ExtractConfig` with its preset applied and returns an `Encoder` (encoder/base.py).
-Modules in `ENCODER_MODULES` register their encoders when imported; they are imported on the first lookup,
-so importing this module stays cheap.
+Modules in `ENCODER_MODULES` register their encoders when imported. A lookup imports only the module that
+registers the name looked up (the `classic` encoder never imports torch), a listing all of them.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from typing import Callable, Mapping
 
 from loss_slam_cli.config import ExtractConfig
 from loss_slam_cli.encoder.base import Encoder
+from loss_slam_cli.encoder.official import OFFICIAL_MODELS
 from loss_slam_cli.encoder.presets import Presets, apply_preset
 from loss_slam_cli.errors import UsageError
 
@@ -25,8 +26,12 @@ OFFLINE_ENCODER = "classic"
 
 _log = logging.getLogger(__name__)
 
-# Modules whose import registers encoders. Add yours here.
-ENCODER_MODULES = ["loss_slam_cli.encoder.dino", "loss_slam_cli.encoder.classic", "loss_slam_cli.encoder.shipped"]
+# Modules whose import registers encoders, and the names each registers. Add yours here.
+ENCODER_MODULES: dict[str, tuple[str, ...]] = {
+    "loss_slam_cli.encoder.dino": (*OFFICIAL_MODELS, "vit"),
+    "loss_slam_cli.encoder.classic": ("classic",),
+    "loss_slam_cli.encoder.shipped": ("tiny_dino",),
+}
 
 EncoderFactory = Callable[[ExtractConfig], Encoder]
 PresetSource = Presets | Callable[[ExtractConfig], Presets]  # a callable may look at the config (e.g. the weights)
@@ -60,13 +65,22 @@ def _load_modules() -> None:
             importlib.import_module(module)
 
 
+def _load_module_of(name: str) -> None:
+    for module, names in ENCODER_MODULES.items():
+        if name in names:
+            importlib.import_module(module)
+
+
 def encoder_names() -> list[str]:
     _load_modules()
     return sorted(_ENCODERS)
 
 
 def encoder_spec(name: str) -> EncoderSpec:
-    _load_modules()
+    if name not in _ENCODERS:
+        _load_module_of(name)
+    if name not in _ENCODERS:
+        _load_modules()
     try:
         return _ENCODERS[name]
     except KeyError:
@@ -77,7 +91,7 @@ def choose_encoder(cfg: ExtractConfig) -> tuple[str, str | None]:
     """The encoder `cfg.encoder` stands for, and a notice when `auto` could not be the paper's."""
     if cfg.encoder != AUTO_ENCODER:
         return cfg.encoder, None
-    from loss_slam_cli.encoder.weights import OFFICIAL_MODELS, cached_official
+    from loss_slam_cli.encoder.official import cached_official
 
     if cfg.weights or cfg.download or cached_official(DEFAULT_ENCODER) is not None:
         return DEFAULT_ENCODER, None

@@ -20,31 +20,11 @@ from typing import Any, Callable, Mapping
 
 import torch
 
-from loss_slam_cli.encoder.vit import ViTArch, VisionTransformer
+from loss_slam_cli.encoder.official import OFFICIAL_MODELS, hub_checkpoint_dir
+from loss_slam_cli.encoder.vit import VisionTransformer
+from loss_slam_cli.encoder.vit_arch import ViTArch
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.input_files import sha256_file
-
-DINO_URL_ROOT = "https://dl.fbaipublicfiles.com/dino/"
-
-
-@dataclass(frozen=True)
-class OfficialModel:
-    """An official DINO release: its architecture and where its backbone weights are published."""
-
-    arch: ViTArch
-    file_name: str
-
-    @property
-    def url(self) -> str:
-        return f"{DINO_URL_ROOT}{self.file_name.removesuffix('.pth')}/{self.file_name}"
-
-
-OFFICIAL_MODELS: dict[str, OfficialModel] = {
-    "dino_vits8": OfficialModel(ViTArch(patch_size=8, embed_dim=384, num_heads=6), "dino_deitsmall8_pretrain.pth"),
-    "dino_vits16": OfficialModel(ViTArch(patch_size=16, embed_dim=384, num_heads=6), "dino_deitsmall16_pretrain.pth"),
-    "dino_vitb8": OfficialModel(ViTArch(patch_size=8, embed_dim=768, num_heads=12), "dino_vitbase8_pretrain.pth"),
-    "dino_vitb16": OfficialModel(ViTArch(patch_size=16, embed_dim=768, num_heads=12), "dino_vitbase16_pretrain.pth"),
-}
 
 
 class MissingWeightsError(UsageError):
@@ -60,11 +40,6 @@ class Checkpoint:
     sha256: str
     source: str  # "file" | "hub-cache" | "download"
     arch: ViTArch | None = None  # from an `arch` entry in the file, if it has one
-
-
-def hub_checkpoint_dir() -> Path:
-    """`$TORCH_HOME/hub/checkpoints` (torch's default: ~/.cache/torch/hub/checkpoints)."""
-    return Path(torch.hub.get_dir()) / "checkpoints"
 
 
 def load_torch_file(path: str | Path, what: str = "weights file") -> Any:
@@ -242,12 +217,6 @@ def _few(items: list[str], shown: int = 3) -> str:
 
 
 Downloader = Callable[..., Any]
-
-
-def cached_official(name: str) -> Path | None:
-    """The official weights of `name` in the torch hub cache, if they are there."""
-    cached = hub_checkpoint_dir() / OFFICIAL_MODELS[name].file_name
-    return cached if cached.is_file() else None
 
 
 def resolve_official(
