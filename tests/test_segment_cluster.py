@@ -132,6 +132,26 @@ def test_faiss_settings_are_restored_after_clustering():
     assert (faiss.cvar.distance_compute_blas_threshold, faiss.omp_get_max_threads()) == before
 
 
+def test_frames_clustered_at_once_on_threads_are_clustered_as_one_at_a_time():
+    # faiss' BLAS threshold is one process-wide value that each clustering sets to its own training set's size:
+    # two frames with different sizes clustered at once must each see their own (a frame waits for the other's to
+    # end), so the results are those of one frame at a time, and the value before comes back at the end
+    from concurrent.futures import ThreadPoolExecutor
+
+    import faiss
+
+    sets = [blobs(4, n=n, dim=45, noise=0.6, seed=s)[0] for n, s in ((3000, 1), (1700, 2), (2600, 3), (900, 4))]
+    alone = [cluster_descriptors(x, nredo=3, threads=2) for x in sets]
+    before = faiss.cvar.distance_compute_blas_threshold
+    with ThreadPoolExecutor(4) as pool:
+        together = list(pool.map(lambda x: cluster_descriptors(x, nredo=3, threads=2), sets * 3))
+    assert faiss.cvar.distance_compute_blas_threshold == before
+    for one, other in zip(alone * 3, together):
+        np.testing.assert_array_equal(one.labels, other.labels)
+        np.testing.assert_array_equal(one.centroids, other.centroids)
+        assert one.ssd == other.ssd
+
+
 def sim_descriptors(seed: int = 8123) -> np.ndarray:
     """Real descriptors: the classic encoder (45 dimensions, the offline default) on a view of a sim world."""
     from loss_slam_cli.encoder.classic import ClassicEncoder, ClassicParams

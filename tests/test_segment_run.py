@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 
 import cv2
 import numpy as np
@@ -15,7 +16,7 @@ from loss_slam_cli.detections import read_detections
 from loss_slam_cli.feature_store import FeatureStore
 from loss_slam_cli.errors import InputError, UsageError
 from loss_slam_cli.frame import Frame
-from loss_slam_cli.segment.run import segment_run
+from loss_slam_cli.segment.run import FrameHooks, segment_run
 
 FAST = SegmentConfig(preset="fast")
 
@@ -69,6 +70,36 @@ def test_interrupted_run_resumes_and_matches_a_fresh_run(tmp_path, frames):
     assert out.header["encoder"] == {"name": "oracle"} and out.header["segment"]["grabcut_roi_margin"] == 24  # the preset
     assert [len(f.objects) for f in out.frames] == [3, 3, 3]
     assert [f.timestamp for f in out.frames] == pytest.approx([0.0, 0.2, 0.4])
+
+
+class Logging(MemorySequence):
+    """Writes down each frame read and the thread that read it."""
+
+    def __init__(self, frames, log):
+        super().__init__(frames)
+        self.log = log
+
+    def __getitem__(self, index: int) -> Frame:
+        self.log.append(("read", index, threading.current_thread().name))
+        return super().__getitem__(index)
+
+
+@pytest.mark.parametrize("in_flight", [1, 2])
+def test_frames_in_flight_are_read_in_order_and_handed_over_in_order(tmp_path, frames, in_flight):
+    """Up to [segment] threads frames are segmented at once (here 2, the fast preset's): the dataset is read on the
+    calling thread in order, the detections are handed over in order, and the output is the one-at-a-time run's."""
+    log: list[tuple] = []
+    hooks = FrameHooks(before=lambda index: None, after=lambda fd: log.append(("after", fd.frame_index)), in_flight=in_flight)
+    report = segment_run(run_dir(tmp_path, frames, f"in_flight_{in_flight}"), "memory", None, FAST, progress=False,
+                         sequence=Logging(frames, log), hooks=hooks)
+    assert [e[1] for e in log if e[0] == "after"] == [0, 1, 2]
+    assert [e[1] for e in log if e[0] == "read"] == [0, 1, 2]
+    assert {e[2] for e in log if e[0] == "read"} == {threading.current_thread().name}
+    order = [e[:2] for e in log]
+    assert order.index(("read", 1)) < order.index(("after", 0)) if in_flight == 2 else order.index(("after", 0)) < order.index(("read", 1))
+    one_at_a_time = segment_run(run_dir(tmp_path, frames, "serial"), "memory", None, FAST, progress=False,
+                                sequence=MemorySequence(frames), hooks=FrameHooks(lambda index: None, lambda fd: None))
+    assert report.path.read_bytes() == one_at_a_time.path.read_bytes()
 
 
 def test_cache_follows_parameters_and_damage(tmp_path, frames):

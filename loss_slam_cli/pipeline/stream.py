@@ -1,7 +1,8 @@
 """Streaming slam: keyframes flow read -> encode -> segment -> back end, the stages overlapped.
 
 A worker thread reads each keyframe batch and encodes it (torch releases the GIL while it computes) into the
-feature store; this thread segments each keyframe as soon as its features are written and feeds it to the
+feature store; this thread takes each keyframe as soon as its features are written, segments it (up to
+[segment] threads keyframes at once, on threads: faiss and OpenCV release the GIL) and feeds it, in order, to the
 incremental back end, so the first estimate comes after the first keyframe, not after the whole front end,
 and the time per keyframe approaches the slowest stage instead of the sum. The worker runs at most a few
 frames ahead (memory stays flat). Only the worker touches the dataset reader.
@@ -250,8 +251,9 @@ def stream_front_and_back_end(
         back_end.replay = replay
         for thread in threads:
             thread.start()
+        in_flight = AHEAD if realtime is None else 1  # a real-time slot holds one keyframe: nothing to take ahead
         try:
-            report = run_segment_stage(layout, handoff, cfg, progress=False, hooks=FrameHooks(back_end.before, back_end.after))
+            report = run_segment_stage(layout, handoff, cfg, progress=False, hooks=FrameHooks(back_end.before, back_end.after, in_flight))
         finally:
             handoff.stop()
             if replay is not None:

@@ -33,8 +33,11 @@ here the same way first, then run as the others.
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 
@@ -103,6 +106,42 @@ def blas_threshold(train: np.ndarray) -> int:
     BLAS when queries x dimensions reach it (measured): its own loop for the trainings (N padded vectors or a
     subsample), BLAS for the assignment of all descriptors (train_every x as many queries)."""
     return len(train) * padded_width(train.shape[1]) + 1
+
+
+class _ProcessWideSetting:
+    """A process-wide faiss setting held at one value while any clustering needs it: frames clustered at once on
+    several threads share it (one value at a time; a frame that needs another waits), and the value it had
+    before comes back when the last one is done."""
+
+    def __init__(self, name: str):
+        self._name = name
+        self._cv = threading.Condition()
+        self._holders = 0
+        self._value: int | None = None
+        self._before: int | None = None
+
+    @contextmanager
+    def holding(self, value: int) -> Iterator[None]:
+        import faiss
+
+        with self._cv:
+            while self._holders and self._value != value:
+                self._cv.wait()
+            if not self._holders:
+                self._before, self._value = getattr(faiss.cvar, self._name), value
+                setattr(faiss.cvar, self._name, value)
+            self._holders += 1
+        try:
+            yield
+        finally:
+            with self._cv:
+                self._holders -= 1
+                if not self._holders:
+                    setattr(faiss.cvar, self._name, self._before)
+                    self._cv.notify_all()
+
+
+_BLAS_THRESHOLD = _ProcessWideSetting("distance_compute_blas_threshold")
 
 
 def _faiss_subsample(train: np.ndarray, k: int, seed: int) -> np.ndarray:
@@ -182,6 +221,31 @@ def kmeans_for(device: str):
     return DeviceKMeans(device)
 
 
+@contextmanager
+def _restart_pool(threads: int) -> Iterator[ThreadPoolExecutor | None]:
+    if threads <= 1:
+        yield None
+        return
+    with ThreadPoolExecutor(threads) as pool:
+        yield pool
+
+
+def _elbow_search(train: np.ndarray, x: np.ndarray, k_max: int, elbow_ratio: float, elbow_pick: str, niter: int,
+                  nredo: int, seed: int, kmeans, pool) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[float], int]:
+    """The fits for k = 1, 2, ... until the elbow (module docstring), their SSDs, and the k chosen."""
+    fits: list[tuple[np.ndarray, np.ndarray]] = []
+    ssd: list[float] = []
+    for k in range(1, k_max + 1):
+        if k > len(train) or (ssd and ssd[-1] <= _PERFECT_FIT * len(x)):
+            return fits, ssd, k - 1
+        centroids, labels, s = kmeans(train, x, k, niter, nredo, seed, pool)
+        fits.append((centroids, labels))
+        ssd.append(s)
+        if k >= 2 and s > elbow_ratio * ssd[-2]:
+            return fits, ssd, k if elbow_pick == "stop" else k - 1
+    return fits, ssd, len(fits)
+
+
 def cluster_descriptors(
     descriptors: np.ndarray,
     *,
@@ -206,32 +270,14 @@ def cluster_descriptors(
     if len(x) == 0:
         return Clustering(labels=np.zeros(0, np.int64), centroids=np.zeros((0, x.shape[1]), np.float32), ssd=[])
     train = np.ascontiguousarray(x[::train_every])
-    previous_threads, previous_blas = faiss.omp_get_max_threads(), faiss.cvar.distance_compute_blas_threshold
+    previous_threads = faiss.omp_get_max_threads()
     faiss.omp_set_num_threads(1)  # the searches too: one thread, as in every training
     # faiss computes distances with BLAS from this many queries x dimensions on: the trainings below it (faiss' own
     # loop), the assignment of all descriptors above it (BLAS, as since session 4; module docstring)
-    faiss.cvar.distance_compute_blas_threshold = blas_threshold(train)
-    pool = ThreadPoolExecutor(threads) if threads > 1 else None
     try:
-        fits: list[tuple[np.ndarray, np.ndarray]] = []
-        ssd: list[float] = []
-        chosen = None
-        for k in range(1, k_max + 1):
-            if k > len(train) or (ssd and ssd[-1] <= _PERFECT_FIT * len(x)):
-                chosen = k - 1
-                break
-            centroids, labels, s = kmeans(train, x, k, niter, nredo, seed, pool)
-            fits.append((centroids, labels))
-            ssd.append(s)
-            if k >= 2 and s > elbow_ratio * ssd[-2]:
-                chosen = k if elbow_pick == "stop" else k - 1
-                break
-        if chosen is None:
-            chosen = len(fits)
+        with _BLAS_THRESHOLD.holding(blas_threshold(train)), _restart_pool(threads) as pool:
+            fits, ssd, chosen = _elbow_search(train, x, k_max, elbow_ratio, elbow_pick, niter, nredo, seed, kmeans, pool)
     finally:
-        if pool is not None:
-            pool.shutdown()
         faiss.omp_set_num_threads(previous_threads)
-        faiss.cvar.distance_compute_blas_threshold = previous_blas
     centroids, labels = fits[chosen - 1]
     return Clustering(labels=labels, centroids=l2_normalise(centroids), ssd=ssd)

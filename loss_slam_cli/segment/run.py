@@ -19,6 +19,8 @@ import dataclasses
 import hashlib
 import json
 import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Protocol
@@ -71,10 +73,13 @@ class FrameSource(Protocol):
 @dataclass(frozen=True)
 class FrameHooks:
     """Called around each frame, in order: `before(index)` (e.g. wait for its features; False: leave the frame
-    out, as a real-time replay does with keyframes it had to skip), `after(detections)`."""
+    out, as a real-time replay does with keyframes it had to skip), `after(detections)`. `in_flight`: how many
+    frames may have passed `before` while the oldest of them still waits for its `after` (frames are segmented
+    that many at a time, up to [segment] threads): 1 unless the caller can hand over frames that far ahead."""
 
     before: Callable[[int], bool | None]
     after: Callable[[FrameDetections], None]
+    in_flight: int = 1
 
 
 @dataclass
@@ -205,46 +210,84 @@ def _segment_frames(
     cache: _FrameCache,
     key_of: Callable[[int], str],
     outputs_of: Callable[[int], list[Path]],
-    compute: Callable[[int], tuple[FrameDetections, dict[str, Any]]],
+    compute: Callable[[int, Frame], tuple[FrameDetections, dict[str, Any]]],
+    read: Callable[[int], Frame],
     hooks: FrameHooks | None = None,
     finish: Callable[[FrameDetections], FrameDetections] | None = None,
+    in_flight: int = 1,
 ) -> list[FrameDetections]:
-    """Each frame from the cache when its key matches and its extra outputs exist, else computed and cached.
-    `compute` returns the frame's detections and a summary whose "seconds" is its segmentation time;
-    `finish` (cheap, deterministic) turns a cached or computed frame into its final detections."""
+    """Each frame from the cache when its key matches and its extra outputs exist, else read (here, in order: a
+    dataset reader is not shared between threads) and computed and cached. Up to `in_flight` frames are computed
+    at once on threads; every frame is cached, finished and handed to `hooks.after` in order, and is the same
+    whatever `in_flight` (its computation depends on nothing but its inputs). `compute` returns the frame's
+    detections and a summary whose "seconds" is its segmentation time; `finish` (cheap, deterministic) turns a
+    cached or computed frame into its final detections."""
     results: dict[int, FrameDetections] = {}
-    with StageProgress(label, total=len(indices), unit="keyframes", enabled=progress) as bar:
-        for index in indices:
-            if hooks is not None and hooks.before(index) is False:
-                bar.advance(1, note="skipped")
-                continue
-            key = key_of(index)
-            cached = cache.load(index, key)
-            if cached is not None and all(p.is_file() for p in outputs_of(index)):
+    pending: deque[tuple[int, str, Future | None, tuple[FrameDetections, dict[str, Any]] | None]] = deque()
+    with StageProgress(label, total=len(indices), unit="keyframes", enabled=progress) as bar, \
+            ThreadPoolExecutor(max(1, in_flight), thread_name_prefix="loss-slam-segment") as pool:
+
+        def hand_over_oldest() -> None:
+            index, key, future, cached = pending.popleft()
+            if future is None:
                 fd, summary = cached
                 report.reused += 1
             else:
-                fd, summary = compute(index)
+                fd, summary = future.result()
                 cache.save(index, key, fd, summary)
                 fd = _as_cached(fd)
                 report.computed += 1
                 report.seconds.append(float(summary["seconds"]))
-            report.dropped_small += int(summary.get("dropped_small", 0))
-            report.dropped_border += int(summary.get("dropped_border", 0))
-            report.dropped_surface += int(summary.get("dropped_surface", 0))
-            report.split_masks += int(summary.get("split_masks", 0))
-            report.split_parts += int(summary.get("split_parts", 0))
+            _tally(report, summary)
             if finish is not None:
                 fd = finish(fd)
             results[index] = fd
             if hooks is not None:
                 hooks.after(fd)
             bar.advance(1, note=f"{len(fd.objects)} objects")
+
+        try:
+            for index in indices:
+                if hooks is not None and hooks.before(index) is False:
+                    bar.advance(1, note="skipped")
+                    continue
+                key = key_of(index)
+                cached = cache.load(index, key)
+                if cached is not None and all(p.is_file() for p in outputs_of(index)):
+                    pending.append((index, key, None, cached))
+                else:
+                    pending.append((index, key, pool.submit(compute, index, read(index)), None))
+                while len(pending) >= max(1, in_flight) or (pending and pending[0][2] is None):
+                    hand_over_oldest()
+            while pending:
+                hand_over_oldest()
+        except BaseException:
+            _cache_what_finishes(pending, cache)  # an interrupted run keeps every frame it computed
+            raise
     frames = [results[i] for i in indices if i in results]
     report.frames = len(frames)
     report.objects = sum(len(f.objects) for f in frames)
     report.dropped_no_depth = sum(f.dropped_no_depth for f in frames)
     return frames
+
+
+def _cache_what_finishes(pending, cache: _FrameCache) -> None:
+    for index, key, future, _ in pending:
+        if future is None or future.cancel():  # cancel(): True where it had not started
+            continue
+        try:
+            fd, summary = future.result()
+        except Exception:  # noqa: BLE001 - the error that stopped the run is the one raised
+            continue
+        cache.save(index, key, fd, summary)
+
+
+def _tally(report: SegmentReport, summary: dict[str, Any]) -> None:
+    report.dropped_small += int(summary.get("dropped_small", 0))
+    report.dropped_border += int(summary.get("dropped_border", 0))
+    report.dropped_surface += int(summary.get("dropped_surface", 0))
+    report.split_masks += int(summary.get("split_masks", 0))
+    report.split_parts += int(summary.get("split_parts", 0))
 
 
 def _as_cached(fd: FrameDetections) -> FrameDetections:
@@ -310,9 +353,8 @@ def _open_set(
     def outputs_of(index: int) -> list[Path]:
         return _extra_outputs(index, overlays, masks_dir if cfg.save_masks else None)
 
-    def compute(index: int) -> tuple[FrameDetections, dict[str, Any]]:
+    def compute(index: int, frame: Frame) -> tuple[FrameDetections, dict[str, Any]]:
         features = store.read(index)
-        frame = _frame(sequence, index)
         _check_stamp(store.frame_path(index), features.timestamp, frame, index)
         t0 = time.perf_counter()
         dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features, cfg)
@@ -329,8 +371,10 @@ def _open_set(
         return fd, {**debug.summary(), "seconds": round(seconds, 6)}
 
     cache = _FrameCache(run_dir / "segments" / "open-set")
-    frames = _segment_frames(report, indices, "segment", progress, cache, key_of, outputs_of, compute, hooks,
-                             finish=_object_detections(cfg.preset, cfg.centre_points, sequence, indices[0]))
+    frames = _segment_frames(report, indices, "segment", progress, cache, key_of, outputs_of, compute,
+                             lambda index: _frame(sequence, index), hooks,
+                             finish=_object_detections(cfg.preset, cfg.centre_points, sequence, indices[0]),
+                             in_flight=min(cfg.threads, hooks.in_flight if hooks is not None else cfg.threads))
     latent_dim = next((len(o.latent) for f in frames for o in f.objects), 0)
     if latent_dim == 0:
         latent_dim = int(store.read(frames[0].frame_index if frames else indices[0]).descriptors.shape[-1])
@@ -392,8 +436,7 @@ def _closed_set(
     def outputs_of(index: int) -> list[Path]:
         return _extra_outputs(index, overlays, masks_dir if cfg.save_masks else None)
 
-    def compute(index: int) -> tuple[FrameDetections, dict[str, Any]]:
-        frame = _frame(sequence, index)
+    def compute(index: int, frame: Frame) -> tuple[FrameDetections, dict[str, Any]]:
         h, w = frame.rgb.shape[:2]
         t0 = time.perf_counter()
         dets, masks, dropped = closed_set_frame(
@@ -408,7 +451,8 @@ def _closed_set(
 
     cache = _FrameCache(run_dir / "segments" / "closed-set")
     frames = _segment_frames(
-        report, indices, "closed-set", progress, cache, lambda i: _digest({**file_key, "frame": i}), outputs_of, compute
+        report, indices, "closed-set", progress, cache, lambda i: _digest({**file_key, "frame": i}), outputs_of, compute,
+        lambda index: _frame(sequence, index),
     )
     write_detections(
         report.path, frames, ext.num_classes, "closed-set",
