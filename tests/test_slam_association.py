@@ -112,3 +112,16 @@ def test_propagated_joint_marginal_equals_isam2_after_the_odometry_step():
     for j in (0, 1):
         assert np.allclose(S_xl[j], joint.at(X(1), L(j)), rtol=1e-6, atol=1e-12)
         assert np.allclose(S_ll[j], joint.at(L(j), L(j)), rtol=1e-6, atol=1e-12)
+
+
+def test_the_gates_chi_square_quantile_is_scipy_stats_to_the_bit():
+    from scipy.stats import chi2
+
+    from loss_slam_cli.slam.chi_square import chi2_quantile
+
+    for p in (1e-6, 0.01, 0.5, 0.9, 0.95, 0.99, 0.999, 1 - 1e-9):
+        for dof in (1, 2, 3, 6):
+            assert chi2_quantile(p, dof) == float(chi2.ppf(p, dof))
+    for p in (0.0, 1.0, float("nan")):
+        with pytest.raises(ValueError):
+            chi2_quantile(p, 3)

@@ -27,7 +27,7 @@ from typing import Sequence
 
 import gtsam
 import numpy as np
-from scipy.stats import chi2
+from loss_slam_cli.slam.chi_square import chi2_quantile
 
 from loss_slam_cli.detections import Detection
 from loss_slam_cli.slam.factors import bearing_range_factor
@@ -66,7 +66,7 @@ class GateParams:
 
     @cached_property
     def d2_max(self) -> float:
-        return float(chi2.ppf(self.beta, 3))
+        return chi2_quantile(self.beta, 3)
 
 
 @dataclass

@@ -40,7 +40,7 @@ from typing import Iterable
 
 import gtsam
 import numpy as np
-from scipy.stats import chi2
+from loss_slam_cli.slam.chi_square import chi2_quantile
 
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key
 from loss_slam_cli.slam.landmark_map import CONFIRMED, LandmarkMap
@@ -64,7 +64,7 @@ class MergeParams:
 
     @cached_property
     def d2_max(self) -> float:
-        return float(chi2.ppf(self.beta, 3))
+        return chi2_quantile(self.beta, 3)
 
 
 @dataclass

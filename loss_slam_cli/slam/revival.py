@@ -28,7 +28,7 @@ from functools import cached_property
 from typing import Iterable
 
 import numpy as np
-from scipy.stats import chi2
+from loss_slam_cli.slam.chi_square import chi2_quantile
 
 from loss_slam_cli.slam.association import GateParams
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key
@@ -44,7 +44,7 @@ class RevivalParams:
 
     @cached_property
     def d2_max(self) -> float:
-        return float(chi2.ppf(self.beta, 3))
+        return chi2_quantile(self.beta, 3)
 
 
 @dataclass(frozen=True)
