@@ -73,6 +73,7 @@ class SegmentConfig:
     elbow_ratio: float = 0.975
     elbow_pick: str = "stop"  # stop: the first k whose SSD ratio exceeds elbow_ratio (authors) | previous: k - 1
     train_every: int = 10
+    train_min: int = 0  # 0 = off; N: the training stride lowered until >= N vectors (fast: a small grid)
     niter: int = 300
     nredo: int = 10
     seed: int = 0

@@ -183,3 +183,39 @@ def test_padded_trainings_make_plain_faiss_kmeans_fits_on_real_descriptors(nredo
         if k == fit.k:
             np.testing.assert_array_equal(fit.centroids, l2_normalise(km.centroids))
             np.testing.assert_array_equal(fit.labels, labels[:, 0])
+
+
+def test_train_min_lowers_the_stride_until_enough_vectors_train():
+    x = np.arange(1200, dtype=np.float32).reshape(1200, 1)
+    np.testing.assert_array_equal(cluster_module.training_set(x, 10), x[::10])  # off: every 10th
+    np.testing.assert_array_equal(cluster_module.training_set(x, 10, 500), x[::2])  # 600 >= 500 vectors
+    np.testing.assert_array_equal(cluster_module.training_set(x, 10, 5000), x)  # fewer than asked: all of them
+    big = np.arange(9890, dtype=np.float32).reshape(9890, 1)
+    np.testing.assert_array_equal(cluster_module.training_set(big, 10, 500), big[::10])  # already enough: unchanged
+    assert cluster_module.training_set(x, 10, 500).flags["C_CONTIGUOUS"]
+
+
+def test_train_min_is_the_lowered_stride_and_changes_nothing_where_it_does_not_bind():
+    x, _, _ = blobs(5, n=1200, seed=3)
+    lowered = cluster_descriptors(x, train_min=400, niter=30, nredo=2)
+    stride_3 = cluster_descriptors(x, train_every=3, niter=30, nredo=2)
+    np.testing.assert_array_equal(lowered.labels, stride_3.labels)
+    np.testing.assert_array_equal(lowered.centroids, stride_3.centroids)
+    unbound = cluster_descriptors(x, train_min=100, niter=30, nredo=2)  # every 10th is 120 >= 100 already
+    default = cluster_descriptors(x, niter=30, nredo=2)
+    np.testing.assert_array_equal(unbound.centroids, default.centroids)
+    assert unbound.ssd == default.ssd
+
+
+def test_train_min_recovers_the_clusters_of_a_small_grid():
+    x, truth, _ = blobs(8, n=80, seed=2)  # every 10th -> 8 training vectors for 8 blobs
+    sparse = cluster_descriptors(x, niter=20, nredo=2, elbow_pick="previous")
+    whole = cluster_descriptors(x, niter=20, nredo=2, elbow_pick="previous", train_min=80)
+    assert purity(sparse.labels, truth) < 0.9
+    assert whole.k == 8 and purity(whole.labels, truth) == 1.0
+
+
+def test_negative_train_min_is_a_usage_error():
+    x, _, _ = blobs(2, n=100)
+    with pytest.raises(UsageError, match="train_min"):
+        cluster_descriptors(x, train_min=-1)

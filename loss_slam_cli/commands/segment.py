@@ -43,6 +43,10 @@ def register(app: typer.Typer) -> None:
         train_every: Optional[int] = typer.Option(
             None, "--train-every", help="Train k-means on every N-th descriptor. \\[default: 10]", rich_help_panel=_ALGO
         ),
+        train_min: Optional[int] = typer.Option(
+            None, "--train-min", help="Lower the --train-every stride until k-means trains on at least N descriptors (0 = off). \\[default: 0; fast: see docs/segment.md]",
+            rich_help_panel=_ALGO,
+        ),
         niter: Optional[int] = typer.Option(None, "--niter", help="k-means iterations. \\[default: 300]", rich_help_panel=_ALGO),
         nredo: Optional[int] = typer.Option(None, "--nredo", help="k-means restarts. \\[default: 10]", rich_help_panel=_ALGO),
         seed: Optional[int] = typer.Option(None, "--seed", help="k-means and GrabCut seed. \\[default: 0]", rich_help_panel=_ALGO),
@@ -130,7 +134,7 @@ def register(app: typer.Typer) -> None:
             raise UsageError("Missing argument RUN: give the run folder: segment RUN (or --run RUN)")
         flags = {"segment": dict(
             preset=preset, k_max=k_max, elbow_ratio=elbow_ratio, elbow_pick=elbow_pick,
-            train_every=train_every, niter=niter, nredo=nredo, seed=seed, threads=threads,
+            train_every=train_every, train_min=train_min, niter=niter, nredo=nredo, seed=seed, threads=threads,
             saliency_threshold=saliency_threshold, erosion_kernel=erosion_kernel,
             grabcut_iterations=grabcut_iterations, grabcut_roi_margin=grabcut_roi_margin, min_area=min_area,
             drop_border=drop_border, save_masks=save_masks,

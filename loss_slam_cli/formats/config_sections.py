@@ -25,7 +25,7 @@ BOUNDS: dict[str, dict[str, Any]] = {
     "dataset": {"sync_tolerance": GE0},
     "extract": {"load_size": GE0, "stride": GE0, "saliency_scale": GE0, "saliency_stride": GE0, "every": GE0,
                 "keyframe_rate": GE0, "batch_size": GE1},
-    "segment": {"k_max": GE1, "elbow_ratio": Field(gt=0, le=1), "train_every": GE1, "niter": GE1, "nredo": GE1,
+    "segment": {"k_max": GE1, "elbow_ratio": Field(gt=0, le=1), "train_every": GE1, "train_min": GE0, "niter": GE1, "nredo": GE1,
                 "seed": GE0, "threads": GE1, "saliency_threshold": UNIT, "erosion_kernel": GE0,
                 "grabcut_iterations": GE0, "grabcut_roi_margin": GE0, "min_area": GE0, "num_classes": GE0,
                 "min_score": GE0, "max_time_diff": GE0},

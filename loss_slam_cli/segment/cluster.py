@@ -1,8 +1,9 @@
 """Per-frame clustering of dense descriptors: FAISS k-means with the elbow rule.
 
 The elbow rule, precisely. Descriptors are L2-normalised. For k = 1, 2, ... k_max a `faiss.Kmeans`
-(niter, nredo, seed) is trained on every `train_every`-th descriptor (row-major grid order) and ALL
-descriptors are assigned to their nearest centroid. SSD[k] is the sum over all descriptors of the squared
+(niter, nredo, seed) is trained on every `train_every`-th descriptor (row-major grid order; with `train_min`, on
+every s-th, s = min(train_every, N // train_min) >= 1, so that at least train_min of the N descriptors train it,
+or all of them) and ALL descriptors are assigned to their nearest centroid. SSD[k] is the sum over all descriptors of the squared
 Euclidean distance to that centroid. The search stops at the first k >= 2 with SSD[k] > ratio * SSD[k-1]:
 
 - pick "stop" (the paper preset, what the authors' code does: it keeps the model it has just trained)
@@ -182,6 +183,13 @@ def kmeans_for(device: str):
     return DeviceKMeans(device)
 
 
+def training_set(x: np.ndarray, train_every: int, train_min: int = 0) -> np.ndarray:
+    """The rows k-means trains on: every train_every-th; with train_min > 0 the stride lowered until at least
+    train_min rows (all of them when there are fewer), so a small descriptor grid keeps a usable training set."""
+    step = train_every if train_min <= 0 else max(1, min(train_every, len(x) // train_min))
+    return np.ascontiguousarray(x[::step])
+
+
 def cluster_descriptors(
     descriptors: np.ndarray,
     *,
@@ -189,6 +197,7 @@ def cluster_descriptors(
     elbow_ratio: float = 0.975,
     elbow_pick: str = "stop",
     train_every: int = 10,
+    train_min: int = 0,
     niter: int = 300,
     nredo: int = 10,
     seed: int = 0,
@@ -200,12 +209,14 @@ def cluster_descriptors(
         raise UsageError(f"elbow_pick must be one of {', '.join(ELBOW_PICKS)}, not '{elbow_pick}'")
     if k_max < 1 or train_every < 1 or niter < 1 or nredo < 1 or threads < 1:
         raise UsageError("k_max, train_every, niter, nredo and threads must all be >= 1")
+    if train_min < 0:
+        raise UsageError(f"train_min must be >= 0 (0 = off), not {train_min}")
     import faiss
 
     x = np.ascontiguousarray(l2_normalise(np.asarray(descriptors).reshape(len(descriptors), -1)))
     if len(x) == 0:
         return Clustering(labels=np.zeros(0, np.int64), centroids=np.zeros((0, x.shape[1]), np.float32), ssd=[])
-    train = np.ascontiguousarray(x[::train_every])
+    train = training_set(x, train_every, train_min)
     previous_threads, previous_blas = faiss.omp_get_max_threads(), faiss.cvar.distance_compute_blas_threshold
     faiss.omp_set_num_threads(1)  # the searches too: one thread, as in every training
     # faiss computes distances with BLAS from this many queries x dimensions on: the trainings below it (faiss' own

@@ -101,6 +101,7 @@ def segment_frame(
         elbow_ratio=cfg.elbow_ratio,
         elbow_pick=cfg.elbow_pick,
         train_every=cfg.train_every,
+        train_min=cfg.train_min,
         niter=cfg.niter,
         nredo=cfg.nredo,
         seed=cfg.seed,

@@ -77,7 +77,8 @@ def check(cfg: SegmentConfig) -> None:
     if cfg.elbow_pick not in ELBOW_PICKS:
         raise UsageError(f"--elbow-pick {cfg.elbow_pick}: must be one of {', '.join(ELBOW_PICKS)}")
     at_least = {"k_max": 1, "train_every": 1, "niter": 1, "nredo": 1, "threads": 1, "erosion_kernel": 1,
-                "grabcut_iterations": 0, "grabcut_roi_margin": 0, "min_area": 0, "num_classes": 0}
+                "grabcut_iterations": 0, "grabcut_roi_margin": 0, "min_area": 0, "num_classes": 0,
+                "train_min": 0}
     for name, low in at_least.items():
         if getattr(cfg, name) < low:
             raise UsageError(f"--{name.replace('_', '-')} {getattr(cfg, name)}: must be >= {low}")

@@ -49,7 +49,7 @@ OPEN_SET_OUTPUT = "detections.jsonl"
 CLOSED_SET_OUTPUT = "detections_closed_set.jsonl"
 # Parameters that change an open-set frame's result (the others only choose outputs or the mode).
 _OPEN_SET_KEYS = (
-    "k_max", "elbow_ratio", "elbow_pick", "train_every", "niter", "nredo", "seed", "threads",
+    "k_max", "elbow_ratio", "elbow_pick", "train_every", "train_min", "niter", "nredo", "seed", "threads",
     "saliency_threshold", "erosion_kernel", "grabcut_iterations", "grabcut_roi_margin", "min_area", "drop_border",
 )
 _CLOSED_SET_KEYS = ("erosion_kernel", "min_score", "max_time_diff")
