@@ -119,6 +119,23 @@ def test_dataset_problems_are_clear_errors(tmp_path, frames):
         segment_run(tmp_path / "empty", "memory", None, FAST, progress=False, sequence=MemorySequence(frames))
 
 
+def test_train_min_is_off_in_the_presets_wins_when_set_and_recomputes_the_cache(tmp_path, frames):
+    from dataclasses import replace
+
+    from loss_slam_cli.segment.presets import apply_preset
+
+    assert apply_preset(SegmentConfig()).train_min == 0 and apply_preset(FAST).train_min == 0
+    assert apply_preset(SegmentConfig(preset="fast", train_min=600)).train_min == 600
+    with pytest.raises(UsageError, match="--train-min -1"):
+        apply_preset(SegmentConfig(train_min=-1))
+    run = run_dir(tmp_path, frames[:1])
+    seq = MemorySequence(frames[:1])
+    assert segment_run(run, "memory", None, FAST, progress=False, sequence=seq).computed == 1
+    lowered = segment_run(run, "memory", None, replace(FAST, train_min=10_000), progress=False, sequence=seq)
+    assert lowered.computed == 1  # another training set: the cached frame is not reused
+    assert read_detections(lowered.path).header["segment"]["train_min"] == 10_000
+
+
 def test_unknown_preset_is_a_usage_error(tmp_path, frames):
     with pytest.raises(UsageError, match="preset"):
         segment_run(run_dir(tmp_path, frames[:1]), "memory", None, SegmentConfig(preset="turbo"), progress=False,
@@ -178,5 +195,7 @@ def test_segment_command_errors_are_one_line(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1 and "extract" in r.stderr
     r = cli("segment", str(tmp_path), "--elbow-pick", "middle")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "--elbow-pick middle" in r.stderr
+    r = cli("segment", str(tmp_path), "--train-min", "-1")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "train-min" in r.stderr
     r = cli("segment", str(tmp_path), "--detections", str(tmp_path / "missing.jsonl"))
     assert r.returncode != 0 and len(r.stderr.strip().splitlines()) == 1 and "missing.jsonl" in r.stderr
