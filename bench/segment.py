@@ -166,8 +166,8 @@ def run_preset(frames, features, cfg: SegmentConfig, reference: list | None = No
         gh, gw = feats.grid_shape
         t0, c0 = time.perf_counter(), time.process_time()
         cluster_descriptors(feats.descriptors.reshape(gh * gw, -1), k_max=cfg.k_max, elbow_ratio=cfg.elbow_ratio,
-                            elbow_pick=cfg.elbow_pick, train_every=cfg.train_every, train_min=cfg.train_min, niter=cfg.niter,
-                            nredo=cfg.nredo, seed=cfg.seed, threads=cfg.threads)
+                            elbow_pick=cfg.elbow_pick, train_every=cfg.train_every, train_min=cfg.train_min,
+                            niter=cfg.niter, nredo=cfg.nredo, seed=cfg.seed, threads=cfg.threads)
         kmeans_seconds.append(time.perf_counter() - t0)
         kmeans_cpu.append(time.process_time() - c0)
         ks.append(debug.clustering.k)

@@ -44,7 +44,7 @@ def register(app: typer.Typer) -> None:
             None, "--train-every", help="Train k-means on every N-th descriptor. \\[default: 10]", rich_help_panel=_ALGO
         ),
         train_min: Optional[int] = typer.Option(
-            None, "--train-min", help="Lower the --train-every stride until k-means trains on at least N descriptors (0 = off). \\[default: 0; fast: see docs/segment.md]",
+            None, "--train-min", help="Lower the --train-every stride until k-means trains on at least N descriptors (0 = off). \\[default: 0]",
             rich_help_panel=_ALGO,
         ),
         niter: Optional[int] = typer.Option(None, "--niter", help="k-means iterations. \\[default: 300]", rich_help_panel=_ALGO),

@@ -1,10 +1,11 @@
 """Per-frame clustering of dense descriptors: FAISS k-means with the elbow rule.
 
 The elbow rule, precisely. Descriptors are L2-normalised. For k = 1, 2, ... k_max a `faiss.Kmeans`
-(niter, nredo, seed) is trained on every `train_every`-th descriptor (row-major grid order; with `train_min`, on
-every s-th, s = min(train_every, N // train_min) >= 1, so that at least train_min of the N descriptors train it,
-or all of them) and ALL descriptors are assigned to their nearest centroid. SSD[k] is the sum over all descriptors of the squared
-Euclidean distance to that centroid. The search stops at the first k >= 2 with SSD[k] > ratio * SSD[k-1]:
+(niter, nredo, seed) is trained on every `train_every`-th descriptor (row-major grid order; with `train_min`,
+on every s-th, s = min(train_every, N // train_min) >= 1, so that at least train_min of the N descriptors train
+it, or all of them) and ALL descriptors are assigned to their nearest centroid. SSD[k] is the sum over all
+descriptors of the squared Euclidean distance to that centroid. The search stops at the first k >= 2 with
+SSD[k] > ratio * SSD[k-1]:
 
 - pick "stop" (the paper preset, what the authors' code does: it keeps the model it has just trained)
   takes that k;
