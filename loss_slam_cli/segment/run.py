@@ -337,6 +337,8 @@ def _open_set(
     params["region_rules"] = dataclasses.asdict(region_rules(cfg.preset))  # so a change of them recomputes
     surface = surface_rules(cfg.preset)
     params["surface_rules"] = None if surface is None else dataclasses.asdict(surface)
+    if cfg.train_min:  # only when set: off, the key of every frame cached before the option existed
+        params["train_min"] = cfg.train_min
     if cfg.device != "cpu":  # a GPU k-means' centroids differ from faiss' in the last digits
         params["device"] = cfg.device
     truth = find_ground_truth(dataset_id["path"])
