@@ -240,3 +240,17 @@ def test_map_png_is_the_picture_of_matplotlibs_own_layout_and_best_legend(run):
     expected, got = (cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR) for png in (buffer.getvalue(), map_png_bytes(layers)))
     assert expected.shape == got.shape == (715, 825, 3)
     assert np.array_equal(expected, got)
+
+
+def test_matplotlib_can_be_imported_ahead_on_a_thread_of_its_own():
+    """slam starts matplotlib's import on a daemon thread so that map.png, drawn last, does not wait for it."""
+    import subprocess
+    import sys
+
+    script = ("import sys\nfrom loss_slam_cli.views.map_png import import_matplotlib_in_background\n"
+              "assert 'matplotlib.figure' not in sys.modules\nthread = import_matplotlib_in_background()\n"
+              "thread.join(120)\nprint(thread.daemon, 'matplotlib.figure' in sys.modules, "
+              "'matplotlib.backends.backend_agg' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "True", "True"]

@@ -257,6 +257,10 @@ def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: 
     with _checked_dataset(dataset_path, layout, cfg, True, on_ready) as (sequence, dataset_format):
         groundtruth, groundtruth_source = sequence.groundtruth, sequence.groundtruth_source
         focal = focal_from_header(cfg.slam, {}, sequence.K)  # segment's detections header names no intrinsics
+        if cfg.slam.map_png:  # drawn at the end: not then waiting for matplotlib's import
+            from loss_slam_cli.views.map_png import import_matplotlib_in_background
+
+            import_matplotlib_in_background()
 
         def params_for(manifest: dict[str, Any]) -> SlamParams:  # from what segment's detections header will say
             return slam_params(cfg.slam, focal, {"encoder": manifest.get("encoder")})

@@ -9,6 +9,7 @@ side. Runs compared side by side get one plane and one extent (`shared_view`), s
 from __future__ import annotations
 
 import io
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -160,6 +161,25 @@ def draw_map(ax, layers: MapLayers, view: MapView) -> None:
     ax.legend(loc="best", fontsize=7)
     plane_name = {"gravity": "gravity-up", "motion": "plane of motion", "camera": "cameras' up axis"}[plane.source]
     ax.set_title(f"{layers.title}: top view ({plane_name})", fontsize=9)
+
+
+def import_matplotlib_in_background() -> threading.Thread:
+    """Start importing what drawing needs (matplotlib's figure, Agg canvas, patches: ~1.3 s of CPU on a 2-core
+    machine) on a daemon thread, for a caller that draws a map at the end of a long run: the map then does not
+    wait for the import. An import that fails there fails again, with its message, where the map is drawn."""
+
+    def load() -> None:
+        try:
+            import matplotlib.backends.backend_agg  # noqa: F401
+            import matplotlib.figure  # noqa: F401
+            import matplotlib.layout_engine  # noqa: F401
+            import matplotlib.patches  # noqa: F401
+        except Exception:  # noqa: BLE001 - said where the map is drawn
+            pass
+
+    thread = threading.Thread(target=load, name="loss-slam-import-matplotlib", daemon=True)
+    thread.start()
+    return thread
 
 
 def map_png_bytes(layers: MapLayers, view: MapView | None = None, dpi: int = 110) -> bytes:
