@@ -194,3 +194,42 @@ def test_region_seeds_are_the_whole_image_seeds_there(kernel):
         whole = grabcut_init(mask, kernel, unsure)[y0:y1, x0:x1]
         np.testing.assert_array_equal(_region_init(mask, unsure, kernel, region), whole)
         np.testing.assert_array_equal(_region_init(mask, None, kernel, region), grabcut_init(mask, kernel)[y0:y1, x0:x1])
+
+
+@pytest.mark.parametrize("kernel", [1, 3, 7, 8])
+def test_seeds_touch_border_is_the_whole_image_erosion_on_the_border(kernel):
+    # seeds_touch_border erodes the candidate's box grown by the kernel only: the same answer as eroding
+    # the whole image and looking at its border rows and columns
+    from loss_slam_cli.segment.instances import seeds_touch_border
+
+    rng = np.random.default_rng(kernel)
+    for _ in range(60):
+        mask = np.zeros((40, 50), bool)
+        y0, x0 = rng.integers(0, 35), rng.integers(0, 45)
+        mask[y0:y0 + rng.integers(1, 20), x0:x0 + rng.integers(1, 20)] = True
+        mask &= rng.random(mask.shape) < 0.97  # holes: erosion stops there
+        for component, _, box in components(mask):
+            core = erode(component, kernel)
+            want = bool(core[0].any() or core[-1].any() or core[:, 0].any() or core[:, -1].any())
+            assert seeds_touch_border(component, box, kernel) == want
+
+
+def test_a_candidate_with_seeds_on_the_border_is_kept_unrefined():
+    # skip_border_seeds: a candidate whose eroded mask reaches the border is not refined (its component
+    # is dropped on the border anyway) but kept as it is; the one inside is refined as without the rule
+    from loss_slam_cli.segment.instances import refine_clusters
+
+    rng = np.random.default_rng(3)
+    img = rng.integers(90, 110, (120, 160, 3)).astype(np.uint8)
+    img[30:70, 40:90] = (200, 40, 40)
+    img[0:50, 120:160] = (40, 60, 210)
+    mask = np.zeros((120, 160), bool)
+    mask[26:74, 36:94] = True  # sloppy, inside
+    mask[0:54, 116:160] = True  # sloppy, on the border
+    args = (img, [mask], 7, 3, 0, 12, 0, 10, [None])
+    plain = refine_clusters(*args, threads=2)[0]
+    skipped = refine_clusters(*args, threads=2, skip_border_seeds=True)[0]
+    np.testing.assert_array_equal(skipped[:, :110], plain[:, :110])
+    np.testing.assert_array_equal(skipped[:, 110:], mask[:, 110:])
+    assert not np.array_equal(plain[:, 110:], mask[:, 110:])  # GrabCut would have moved it
+    np.testing.assert_array_equal(refine_clusters(*args, threads=1, skip_border_seeds=True)[0], skipped)

@@ -163,36 +163,63 @@ def refine_clusters(
     min_candidate_area: int,
     unsure: list[np.ndarray | None],
     threads: int = 1,
+    skip_border_seeds: bool = False,
 ) -> list[np.ndarray]:
     """GrabCut per candidate of each cluster mask: each 4-connected component (at least `min_candidate_area`
     pixels) refined on its own region (unsure: one per mask, see grabcut_refine); per mask the union.
-    roi_margin 0: one whole-image GrabCut per mask (the authors'). The candidates of all masks run on
-    `threads` threads; each GrabCut seeds OpenCV's RNG of its own thread right before it runs (OpenCV's RNG
-    is per thread), so the result does not depend on the thread count."""
-    # (which mask, the candidate: a component or the whole mask, its unsure pixels: regions only)
-    tasks: list[tuple[int, np.ndarray, np.ndarray | None]] = []
+    roi_margin 0: one whole-image GrabCut per mask (the authors'). skip_border_seeds (regions only): a
+    candidate whose foreground seeds (FGD: the eroded candidate) touch the image border is not refined but
+    kept as it is: GrabCut keeps its seeds, so its component would touch the border and be dropped (the
+    caller drops components on the border), and what it would have joined is joined by the candidate itself.
+    The candidates of all masks run on `threads` threads, the largest regions first; each GrabCut seeds OpenCV's RNG of its own thread right before it runs (OpenCV's RNG is
+    per thread), so the result does not depend on the thread count or the order."""
+    # (which mask, the candidate: a component or the whole mask, its unsure pixels: regions only, its box's area)
+    tasks: list[tuple[int, np.ndarray, np.ndarray | None, int]] = []
+    out = [np.zeros(m.shape, bool) for m in masks]
     for i, mask in enumerate(masks):
         if roi_margin <= 0:
-            tasks.append((i, mask, None))
+            tasks.append((i, mask, None, mask.size))
             continue
-        tasks += [(i, component, unsure[i]) for component, area, _ in components(mask) if area >= min_candidate_area]
+        for component, area, box in components(mask):
+            if area < min_candidate_area:
+                continue
+            if skip_border_seeds and seeds_touch_border(component, box, erosion_kernel):
+                out[i] |= component
+                continue
+            size = (box[2] - box[0] + 2 * roi_margin) * (box[3] - box[1] + 2 * roi_margin)
+            tasks.append((i, component, unsure[i], size))
 
-    def run(task: tuple[int, np.ndarray, np.ndarray | None]) -> np.ndarray:
-        _, candidate, candidate_unsure = task
+    def run(task: tuple[int, np.ndarray, np.ndarray | None, int]) -> np.ndarray:
+        _, candidate, candidate_unsure, _ = task
         return grabcut_refine(image, candidate, erosion_kernel, iterations, seed, roi_margin, max_pixels,
                               candidate_unsure)
 
     if threads > 1 and len(tasks) > 1:
         from concurrent.futures import ThreadPoolExecutor
 
+        order = sorted(range(len(tasks)), key=lambda t: -tasks[t][3])  # the longest first: the threads end together
+        refined: list[np.ndarray] = [np.empty(0)] * len(tasks)
         with ThreadPoolExecutor(min(threads, len(tasks))) as pool:
-            refined = list(pool.map(run, tasks))
+            for t, fg in zip(order, pool.map(run, [tasks[t] for t in order])):
+                refined[t] = fg
     else:
         refined = [run(t) for t in tasks]
-    out = [np.zeros(m.shape, bool) for m in masks]
-    for (i, _, _), fg in zip(tasks, refined):
+    for (i, _, _, _), fg in zip(tasks, refined):
         out[i] |= fg
     return out
+
+
+def seeds_touch_border(mask: np.ndarray, box: tuple[int, int, int, int], erosion_kernel: int) -> bool:
+    """Does erode(mask, erosion_kernel), GrabCut's foreground seeds, touch the image border? box: the mask's
+    [x0, y0, x1, y1); eroded on the box grown by the kernel only (erosion looks at most kernel // 2 away)."""
+    height, width = mask.shape
+    x0, y0, x1, y1 = box
+    if x0 > 0 and y0 > 0 and x1 < width and y1 < height:
+        return False
+    wy0, wx0 = max(y0 - erosion_kernel, 0), max(x0 - erosion_kernel, 0)
+    core = erode(mask[wy0:min(y1 + erosion_kernel, height), wx0:min(x1 + erosion_kernel, width)], erosion_kernel)
+    return bool((wy0 == 0 and core[0].any()) or (wx0 == 0 and core[:, 0].any())
+                or (y1 + erosion_kernel >= height and core[-1].any()) or (x1 + erosion_kernel >= width and core[:, -1].any()))
 
 
 def split_components(

@@ -36,13 +36,15 @@ class RegionRules:
     split over several clusters (one per colour of its texture) can be recovered whole from any of them;
     duplicate_iou: an instance overlapping a larger one by this IoU is the same object and dropped (0 = off);
     mask_split: a mask grown over several objects and the room between them is cut into its objects
-    (segment/mask_split.py; None = off).
+    (segment/mask_split.py; None = off); skip_border_seeds: with drop_border, a candidate whose GrabCut
+    foreground seeds touch the image border is not refined (its component would be dropped on the border).
     """
 
     grabcut_max_pixels: int = 0
     grow_into_salient: bool = False
     duplicate_iou: float = 0.0
     mask_split: MaskSplitRules | None = None
+    skip_border_seeds: bool = False
 
 
 # GrabCut's working size: fast at 2,048 px (4,096 before session 6): ~0.55x the CPU outside k-means, the same recall
