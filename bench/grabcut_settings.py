@@ -42,11 +42,12 @@ from loss_slam_cli.segment.resample import resize_nearest  # noqa: E402
 
 _FIELDS = {"it": "grabcut_iterations", "margin": "grabcut_roi_margin"}
 _RULES = {"px": "grabcut_max_pixels", "skip": "skip_border_seeds"}
+_PRESET_RULES = dict(presets.REGION_RULES)  # as the presets define them: the variants replace the dict's entries
 
 
 def parse_variant(spec: str) -> tuple[SegmentConfig, presets.RegionRules]:
     preset, *items = spec.split(",")
-    cfg, rules = apply_preset(SegmentConfig(preset=preset)), presets.REGION_RULES[preset]
+    cfg, rules = apply_preset(SegmentConfig(preset=preset)), _PRESET_RULES[preset]
     for item in items:
         key, value = item.split("=", 1)
         if key in _FIELDS:
@@ -142,7 +143,6 @@ def main(argv: list[str] | None = None) -> None:
         parse_variant(s)
     encoder = build_encoder(ExtractConfig(encoder="classic", preset=args.encoder_preset))
     open_set.cluster_descriptors = cached_kmeans()
-    saved = dict(presets.REGION_RULES)
     results = {}
     try:
         for texture in args.room_texture.split(","):
@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> None:
                                 "load_average_at_end": list(os.getloadavg())}
             print(texture, json.dumps(results[texture], indent=1), flush=True)
     finally:
-        presets.REGION_RULES.update(saved)
+        presets.REGION_RULES.update(_PRESET_RULES)
     label = args.label or f"worlds {args.worlds}, extract {args.encoder_preset}"
     out = Path(args.out)
     try:
