@@ -1,14 +1,14 @@
 """Benchmark: `segment`'s region-GrabCut settings against each other, in one run, on the same frames.
 
     python bench/grabcut_settings.py --worlds 5101,5102,5103 --room-texture plain,photo --frames 4 \
-        [--encoder-preset paper|fast] --variants "paper;paper,it=2;paper,px=6144;fast;fast,it=2,skip=1" \
+        [--encoder-preset paper|fast] --variants "paper;paper,it=2;paper,px=6144;fast;fast,it=2,bpx=512" \
         [--out bench/results/grabcut_settings.json]
 
 Frames and features are bench/segment.py's (sim worlds at 640 x 480, classic encoder at the given extract
 preset). A variant is a preset with some of its GrabCut settings replaced: it=N (grabcut_iterations),
-px=N (REGION_RULES' grabcut_max_pixels), margin=N (grabcut_roi_margin), skip=0/1 (REGION_RULES'
-skip_border_seeds). Each frame's k-means result is computed once per preset and reused, so the timings are
-the rest of `segment_frame` (GrabCut, components, mask cuts, lifting): CPU (process_time, all threads) and wall
+px=N (REGION_RULES' grabcut_max_pixels), margin=N (grabcut_roi_margin), bpx=N (REGION_RULES'
+border_max_pixels: the working size of candidates whose foreground seeds touch the border). Each frame's
+k-means result is computed once per preset and reused, so the timings are the rest of `segment_frame` (GrabCut, components, mask cuts, lifting): CPU (process_time, all threads) and wall
 per frame, the variants of one frame run one right after the other, their order rotated frame by frame.
 Per variant: medians, the median per-frame CPU ratio against the first variant of the same preset, recall /
 precision / mean IoU of matches as bench/segment.py counts them, and the frames whose detections are identical
@@ -41,7 +41,7 @@ from loss_slam_cli.segment.presets import apply_preset  # noqa: E402
 from loss_slam_cli.segment.resample import resize_nearest  # noqa: E402
 
 _FIELDS = {"it": "grabcut_iterations", "margin": "grabcut_roi_margin"}
-_RULES = {"px": "grabcut_max_pixels", "skip": "skip_border_seeds"}
+_RULES = {"px": "grabcut_max_pixels", "bpx": "border_max_pixels"}
 _PRESET_RULES = dict(presets.REGION_RULES)  # as the presets define them: the variants replace the dict's entries
 
 
@@ -53,9 +53,9 @@ def parse_variant(spec: str) -> tuple[SegmentConfig, presets.RegionRules]:
         if key in _FIELDS:
             cfg = dataclasses.replace(cfg, **{_FIELDS[key]: int(value)})
         elif key in _RULES:
-            rules = dataclasses.replace(rules, **{_RULES[key]: type(getattr(rules, _RULES[key]))(int(value))})
+            rules = dataclasses.replace(rules, **{_RULES[key]: int(value)})
         else:
-            raise SystemExit(f"--variants: unknown setting '{key}' in '{spec}' (known: it, px, margin, skip)")
+            raise SystemExit(f"--variants: unknown setting '{key}' in '{spec}' (known: it, px, margin, bpx)")
     return cfg, rules
 
 

@@ -214,9 +214,9 @@ def test_seeds_touch_border_is_the_whole_image_erosion_on_the_border(kernel):
             assert seeds_touch_border(component, box, kernel) == want
 
 
-def test_a_candidate_with_seeds_on_the_border_is_kept_unrefined():
-    # skip_border_seeds: a candidate whose eroded mask reaches the border is not refined (its component
-    # is dropped on the border anyway) but kept as it is; the one inside is refined as without the rule
+def test_a_candidate_with_seeds_on_the_border_runs_at_its_own_working_size():
+    # border_max_pixels: a candidate whose eroded mask reaches the border is refined at that working size
+    # (its component is dropped on the border anyway); the one inside as without the rule
     from loss_slam_cli.segment.instances import refine_clusters
 
     rng = np.random.default_rng(3)
@@ -226,10 +226,11 @@ def test_a_candidate_with_seeds_on_the_border_is_kept_unrefined():
     mask = np.zeros((120, 160), bool)
     mask[26:74, 36:94] = True  # sloppy, inside
     mask[0:54, 116:160] = True  # sloppy, on the border
+    border, inside = (c for c, _, _ in components(mask))  # raster order: the border one starts on row 0
     args = (img, [mask], 7, 3, 0, 12, 0, 10, [None])
-    plain = refine_clusters(*args, threads=2)[0]
-    skipped = refine_clusters(*args, threads=2, skip_border_seeds=True)[0]
-    np.testing.assert_array_equal(skipped[:, :110], plain[:, :110])
-    np.testing.assert_array_equal(skipped[:, 110:], mask[:, 110:])
-    assert not np.array_equal(plain[:, 110:], mask[:, 110:])  # GrabCut would have moved it
-    np.testing.assert_array_equal(refine_clusters(*args, threads=1, skip_border_seeds=True)[0], skipped)
+    got = refine_clusters(*args, threads=2, border_max_pixels=400)[0]
+    np.testing.assert_array_equal(got[:, :110], grabcut_refine(img, inside, 7, 3, 0, 12, 0)[:, :110])
+    coarse = grabcut_refine(img, border, 7, 3, 0, 12, 400)
+    np.testing.assert_array_equal(got[:, 110:], coarse[:, 110:])
+    assert not np.array_equal(coarse, grabcut_refine(img, border, 7, 3, 0, 12, 0))  # another working size
+    np.testing.assert_array_equal(refine_clusters(*args, threads=1, border_max_pixels=400)[0], got)

@@ -163,36 +163,37 @@ def refine_clusters(
     min_candidate_area: int,
     unsure: list[np.ndarray | None],
     threads: int = 1,
-    skip_border_seeds: bool = False,
+    border_max_pixels: int = 0,
 ) -> list[np.ndarray]:
     """GrabCut per candidate of each cluster mask: each 4-connected component (at least `min_candidate_area`
     pixels) refined on its own region (unsure: one per mask, see grabcut_refine); per mask the union.
-    roi_margin 0: one whole-image GrabCut per mask (the authors'). skip_border_seeds (regions only): a
-    candidate whose foreground seeds (FGD: the eroded candidate) touch the image border is not refined but
-    kept as it is: GrabCut keeps its seeds, so its component would touch the border and be dropped (the
-    caller drops components on the border), and what it would have joined is joined by the candidate itself.
+    roi_margin 0: one whole-image GrabCut per mask (the authors'). border_max_pixels > 0 (regions only): the
+    working size of a candidate whose foreground seeds (FGD: the eroded candidate) touch the image border.
+    GrabCut keeps its seeds, so that candidate's component touches the border and is dropped (the caller drops
+    components on the border); what its result still decides is which neighbours join it and are dropped
+    with it, and a coarse GrabCut tells that as well as a fine one (docs/segment.md, "GrabCut, session 7").
     The candidates of all masks run on `threads` threads, the largest regions first; each GrabCut seeds OpenCV's RNG of its own thread right before it runs (OpenCV's RNG is
     per thread), so the result does not depend on the thread count or the order."""
-    # (which mask, the candidate: a component or the whole mask, its unsure pixels: regions only, its box's area)
-    tasks: list[tuple[int, np.ndarray, np.ndarray | None, int]] = []
+    # (which mask, the candidate: a component or the whole mask, its unsure pixels: regions only, its box's area,
+    # its working size)
+    tasks: list[tuple[int, np.ndarray, np.ndarray | None, int, int]] = []
     out = [np.zeros(m.shape, bool) for m in masks]
     for i, mask in enumerate(masks):
         if roi_margin <= 0:
-            tasks.append((i, mask, None, mask.size))
+            tasks.append((i, mask, None, mask.size, max_pixels))
             continue
         for component, area, box in components(mask):
             if area < min_candidate_area:
                 continue
-            if skip_border_seeds and seeds_touch_border(component, box, erosion_kernel):
-                out[i] |= component
-                continue
+            pixels = max_pixels
+            if border_max_pixels > 0 and seeds_touch_border(component, box, erosion_kernel):
+                pixels = border_max_pixels
             size = (box[2] - box[0] + 2 * roi_margin) * (box[3] - box[1] + 2 * roi_margin)
-            tasks.append((i, component, unsure[i], size))
+            tasks.append((i, component, unsure[i], min(size, pixels or size), pixels))
 
-    def run(task: tuple[int, np.ndarray, np.ndarray | None, int]) -> np.ndarray:
-        _, candidate, candidate_unsure, _ = task
-        return grabcut_refine(image, candidate, erosion_kernel, iterations, seed, roi_margin, max_pixels,
-                              candidate_unsure)
+    def run(task: tuple[int, np.ndarray, np.ndarray | None, int, int]) -> np.ndarray:
+        _, candidate, candidate_unsure, _, pixels = task
+        return grabcut_refine(image, candidate, erosion_kernel, iterations, seed, roi_margin, pixels, candidate_unsure)
 
     if threads > 1 and len(tasks) > 1:
         from concurrent.futures import ThreadPoolExecutor
@@ -204,7 +205,7 @@ def refine_clusters(
                 refined[t] = fg
     else:
         refined = [run(t) for t in tasks]
-    for (i, _, _, _), fg in zip(tasks, refined):
+    for (i, *_), fg in zip(tasks, refined):
         out[i] |= fg
     return out
 

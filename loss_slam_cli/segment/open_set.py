@@ -123,7 +123,7 @@ def segment_frame(
     refined_masks = refine_clusters(image, masks, rules.erosion_kernel, cfg.grabcut_iterations, cfg.seed,
                                     rules.roi_margin, rules.grabcut_max_pixels, rules.min_candidate_area,
                                     [None if union is None else union & ~m for m in masks], cfg.threads,
-                                    region.skip_border_seeds and cfg.drop_border)
+                                    region.border_max_pixels if cfg.drop_border else 0)
     for c, refined in zip(salient, refined_masks):
         instances, counts = split_components(refined, c, rules.min_area, cfg.drop_border)
         debug.counts.add(counts)

@@ -19,8 +19,9 @@ from loss_slam_cli.segment.mask_split import MaskSplitRules
 PRESETS: dict[str, dict[str, Any]] = {
     "authors": {},  # exactly the authors' code: one whole-image GrabCut per salient cluster
     # threads: k-means restarts and GrabCut candidates on 2 threads, the same results as on one;
-    # grabcut_iterations 3: the same recall and precision as 5 on the tuning worlds (docs/segment.md)
-    "paper": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "threads": 2},
+    # grabcut_iterations 2 (3 before session 7, 5 before that): with REGION_RULES' 6,144 px and the border
+    # candidates at 1,024 px, the recall and precision of 3 (docs/segment.md, "GrabCut, session 7")
+    "paper": {"grabcut_roi_margin": 24, "grabcut_iterations": 2, "threads": 2},
     # fast: 4 restarts (3 before): more recall on the dev worlds, and on 2 threads the wall time of 3 (two
     # rounds); docs/segment.md, "Speed, session 5"
     "fast": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "nredo": 4, "threads": 2},
@@ -36,23 +37,25 @@ class RegionRules:
     split over several clusters (one per colour of its texture) can be recovered whole from any of them;
     duplicate_iou: an instance overlapping a larger one by this IoU is the same object and dropped (0 = off);
     mask_split: a mask grown over several objects and the room between them is cut into its objects
-    (segment/mask_split.py; None = off); skip_border_seeds: with drop_border, a candidate whose GrabCut
-    foreground seeds touch the image border is not refined (its component would be dropped on the border).
+    (segment/mask_split.py; None = off); border_max_pixels: with drop_border, GrabCut's working size for a
+    candidate whose foreground seeds touch the image border (its component is dropped there; 0 = as the others).
     """
 
     grabcut_max_pixels: int = 0
     grow_into_salient: bool = False
     duplicate_iou: float = 0.0
     mask_split: MaskSplitRules | None = None
-    skip_border_seeds: bool = False
+    border_max_pixels: int = 0
 
 
 # GrabCut's working size: fast at 2,048 px (4,096 before session 6): ~0.55x the CPU outside k-means, the same recall
-# on the dev worlds; 1,024 px, and paper below 8,192 px, coarsened masks or lost recall (docs/segment.md, session 6)
+# on the dev worlds; 1,024 px coarsened masks (docs/segment.md, session 6). paper at 6,144 px, 2 iterations and
+# the candidates whose seeds touch the border at 1,024 px (8,192 px, 3 iterations before session 7): ~0.6x its
+# GrabCut's CPU, recall and precision held on fresh worlds (docs/segment.md, "GrabCut, session 7")
 REGION_RULES: dict[str, RegionRules] = {
     "authors": RegionRules(),
-    "paper": RegionRules(grabcut_max_pixels=8192, grow_into_salient=True, duplicate_iou=0.5,
-                         mask_split=MaskSplitRules()),
+    "paper": RegionRules(grabcut_max_pixels=6144, grow_into_salient=True, duplicate_iou=0.5,
+                         mask_split=MaskSplitRules(), border_max_pixels=1024),
     "fast": RegionRules(grabcut_max_pixels=2048, grow_into_salient=True, duplicate_iou=0.5,
                         mask_split=MaskSplitRules()),
 }
