@@ -209,9 +209,11 @@ def test_zero_saliency_and_tiny_image():
     assert dets == []
 
 
-def test_paper_refines_candidates_on_the_border_coarsely(monkeypatch):
-    # `paper` (session 7): 2 GrabCut iterations at <= 6,144 px per candidate region, and a candidate whose
-    # foreground seeds reach the border (object 4 here) at <= 1,024 px: its component is dropped there anyway
+@pytest.mark.parametrize("preset, iterations, pixels, border", [("paper", 2, 6144, 1024), ("fast", 3, 2048, 2048)])
+def test_candidates_on_the_border_are_refined_coarsely(monkeypatch, preset, iterations, pixels, border):
+    # session 7: `paper` runs 2 GrabCut iterations at <= 6,144 px per candidate region, and a candidate whose
+    # foreground seeds reach the border (object 4 here) at <= 1,024 px: its component is dropped there anyway;
+    # `fast` runs 3 at <= 2,048 px, the border candidates too
     from loss_slam_cli.segment import instances
 
     calls, real = [], instances._grabcut
@@ -224,10 +226,11 @@ def test_paper_refines_candidates_on_the_border_coarsely(monkeypatch):
         PaintedObject(1, "rect", (60, 80, 260, 280), (200, 40, 40), 1.5),
         PaintedObject(4, "rect", (520, 40, 640, 240), (40, 190, 60), 1.4)], seed=8)
     monkeypatch.setattr(instances, "_grabcut", spy)
-    cfg = apply_preset(SegmentConfig(preset="paper"))
+    cfg = apply_preset(SegmentConfig(preset=preset))
     dets, debug = segment_frame(frame.rgb, frame.depth, frame.K, features_for(frame, load_shape=(350, 467)), cfg)
     sizes = sorted(h * w for (h, w), _ in calls)
-    assert {it for _, it in calls} == {2}
-    assert sizes[0] <= 1024 * 1.05 and 5000 < sizes[-1] <= 6144 * 1.05  # the border candidate, the inside one
+    assert {it for _, it in calls} == {iterations}
+    assert 0.8 * border < sizes[0] <= border * 1.05  # the border candidate
+    assert 0.8 * pixels < sizes[-1] <= pixels * 1.05  # the inside one
     assert debug.counts.dropped_border >= 1
     assert len(check_against_ground_truth(frame, dets, debug, cfg.min_area)) == 1
