@@ -8,8 +8,9 @@ Frames and features are bench/segment.py's (sim worlds at 640 x 480, classic enc
 preset). A variant is a preset with some of its GrabCut settings replaced: it=N (grabcut_iterations),
 px=N (REGION_RULES' grabcut_max_pixels), margin=N (grabcut_roi_margin), bpx=N (REGION_RULES'
 border_max_pixels: the working size of candidates whose foreground seeds touch the border). Each frame's
-k-means result is computed once per preset and reused, so the timings are the rest of `segment_frame` (GrabCut, components, mask cuts, lifting): CPU (process_time, all threads) and wall
-per frame, the variants of one frame run one right after the other, their order rotated frame by frame.
+k-means result is computed once per preset and reused, so the timings are the rest of `segment_frame`
+(GrabCut, components, mask cuts, lifting): CPU (process_time, all threads) and wall per frame, the variants
+of one frame run one right after the other, their order rotated frame by frame.
 Per variant: medians, the median per-frame CPU ratio against the first variant of the same preset, recall /
 precision / mean IoU of matches as bench/segment.py counts them, and the frames whose detections are identical
 to that first variant's (every instance mask, lifted flag and detection field).

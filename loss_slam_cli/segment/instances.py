@@ -172,10 +172,11 @@ def refine_clusters(
     GrabCut keeps its seeds, so that candidate's component touches the border and is dropped (the caller drops
     components on the border); what its result still decides is which neighbours join it and are dropped
     with it, and a coarse GrabCut tells that as well as a fine one (docs/segment.md, "GrabCut, session 7").
-    The candidates of all masks run on `threads` threads, the largest regions first; each GrabCut seeds OpenCV's RNG of its own thread right before it runs (OpenCV's RNG is
-    per thread), so the result does not depend on the thread count or the order."""
-    # (which mask, the candidate: a component or the whole mask, its unsure pixels: regions only, its box's area,
-    # its working size)
+    The candidates of all masks run on `threads` threads, the largest regions first; each GrabCut seeds
+    OpenCV's RNG of its own thread right before it runs (OpenCV's RNG is per thread), so the result does not
+    depend on the thread count or the order."""
+    # (which mask, the candidate: a component or the whole mask, its unsure pixels: regions only,
+    # its working size in pixels for the threads' order, the working-size cap passed to grabcut_refine)
     tasks: list[tuple[int, np.ndarray, np.ndarray | None, int, int]] = []
     out = [np.zeros(m.shape, bool) for m in masks]
     for i, mask in enumerate(masks):
@@ -219,8 +220,9 @@ def seeds_touch_border(mask: np.ndarray, box: tuple[int, int, int, int], erosion
         return False
     wy0, wx0 = max(y0 - erosion_kernel, 0), max(x0 - erosion_kernel, 0)
     core = erode(mask[wy0:min(y1 + erosion_kernel, height), wx0:min(x1 + erosion_kernel, width)], erosion_kernel)
-    return bool((wy0 == 0 and core[0].any()) or (wx0 == 0 and core[:, 0].any())
-                or (y1 + erosion_kernel >= height and core[-1].any()) or (x1 + erosion_kernel >= width and core[:, -1].any()))
+    top, left = wy0 == 0 and core[0].any(), wx0 == 0 and core[:, 0].any()
+    bottom, right = y1 + erosion_kernel >= height and core[-1].any(), x1 + erosion_kernel >= width and core[:, -1].any()
+    return bool(top or left or bottom or right)
 
 
 def split_components(

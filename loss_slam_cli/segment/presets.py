@@ -50,8 +50,8 @@ class RegionRules:
 
 # GrabCut's working size: fast at 2,048 px (4,096 before session 6): ~0.55x the CPU outside k-means, the same recall
 # on the dev worlds; 1,024 px coarsened masks (docs/segment.md, session 6). paper at 6,144 px, 2 iterations and
-# the candidates whose seeds touch the border at 1,024 px (8,192 px, 3 iterations before session 7): ~0.6x its
-# GrabCut's CPU, recall and precision held on fresh worlds; fast's border candidates at 256 px (~0.85x) lost
+# the candidates whose seeds touch the border at 1,024 px (8,192 px, 3 iterations before session 7): ~0.6x the
+# CPU outside k-means, recall and precision held on fresh worlds; fast's border candidates at 256 px (~0.85x) lost
 # precision on paper's grid: not taken (docs/segment.md, "GrabCut, session 7")
 REGION_RULES: dict[str, RegionRules] = {
     "authors": RegionRules(),
