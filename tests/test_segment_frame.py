@@ -209,11 +209,10 @@ def test_zero_saliency_and_tiny_image():
     assert dets == []
 
 
-@pytest.mark.parametrize("preset, iterations, pixels, border", [("paper", 2, 6144, 1024), ("fast", 3, 2048, 2048)])
-def test_candidates_on_the_border_are_refined_coarsely(monkeypatch, preset, iterations, pixels, border):
-    # session 7: `paper` runs 2 GrabCut iterations at <= 6,144 px per candidate region, and a candidate whose
-    # foreground seeds reach the border (object 4 here) at <= 1,024 px: its component is dropped there anyway;
-    # `fast` runs 3 at <= 2,048 px, the border candidates too
+@pytest.mark.parametrize("preset, iterations, pixels, border", [("paper", 3, 8192, 8192), ("fast", 3, 2048, 2048)])
+def test_candidates_on_the_border_are_refined_at_the_presets_size(monkeypatch, preset, iterations, pixels, border):
+    # `paper` runs 3 GrabCut iterations at <= 8,192 px per candidate region, `fast` 3 at <= 2,048 px, a candidate
+    # whose foreground seeds reach the border (object 4 here) too: no preset sets border_max_pixels (session 7)
     from loss_slam_cli.segment import instances
 
     calls, real = [], instances._grabcut

@@ -19,9 +19,10 @@ from loss_slam_cli.segment.mask_split import MaskSplitRules
 PRESETS: dict[str, dict[str, Any]] = {
     "authors": {},  # exactly the authors' code: one whole-image GrabCut per salient cluster
     # threads: k-means restarts and GrabCut candidates on 2 threads, the same results as on one;
-    # grabcut_iterations 2 (3 before session 7, 5 before that): with REGION_RULES' 6,144 px and the border
-    # candidates at 1,024 px, the recall and precision of 3 (docs/segment.md, "GrabCut, session 7")
-    "paper": {"grabcut_roi_margin": 24, "grabcut_iterations": 2, "threads": 2},
+    # grabcut_iterations 3: the same recall and precision as 5 on the tuning worlds (docs/segment.md); 2, with
+    # 6,144 px and the border candidates at 1,024 px, held on session 7's check worlds but lost detection recall
+    # and added duplicates on its unseen report worlds: not taken (docs/segment.md, "GrabCut, session 7")
+    "paper": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "threads": 2},
     # fast: 4 restarts (3 before): more recall on the dev worlds, and on 2 threads the wall time of 3 (two
     # rounds); docs/segment.md, "Speed, session 5"
     "fast": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "nredo": 4, "threads": 2},
@@ -50,13 +51,14 @@ class RegionRules:
 
 # GrabCut's working size: fast at 2,048 px (4,096 before session 6): ~0.55x the CPU outside k-means, the same recall
 # on the dev worlds; 1,024 px coarsened masks (docs/segment.md, session 6). paper at 6,144 px, 2 iterations and
-# the candidates whose seeds touch the border at 1,024 px (8,192 px, 3 iterations before session 7): ~0.6x the
-# CPU outside k-means, recall and precision held on fresh worlds; fast's border candidates at 256 px (~0.85x) lost
-# precision on paper's grid: not taken (docs/segment.md, "GrabCut, session 7")
+# the candidates whose seeds touch the border at 1,024 px (border_max_pixels): ~0.6x the CPU outside k-means, held
+# on session 7's check worlds, lost detection recall (0.722 -> 0.696) and added duplicates (0.17 -> 0.22 per object)
+# on its unseen report worlds 4901-4907; fast's border candidates at 256 px lost precision on paper's grid: neither
+# taken, no preset sets border_max_pixels (docs/segment.md, "GrabCut, session 7")
 REGION_RULES: dict[str, RegionRules] = {
     "authors": RegionRules(),
-    "paper": RegionRules(grabcut_max_pixels=6144, grow_into_salient=True, duplicate_iou=0.5,
-                         mask_split=MaskSplitRules(), border_max_pixels=1024),
+    "paper": RegionRules(grabcut_max_pixels=8192, grow_into_salient=True, duplicate_iou=0.5,
+                         mask_split=MaskSplitRules()),
     "fast": RegionRules(grabcut_max_pixels=2048, grow_into_salient=True, duplicate_iou=0.5,
                         mask_split=MaskSplitRules()),
 }
