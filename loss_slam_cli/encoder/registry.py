@@ -2,7 +2,7 @@
 
 A factory takes the `ExtractConfig` with its preset applied and returns an `Encoder` (encoder/base.py).
 Modules in `ENCODER_MODULES` register their encoders when imported. A lookup imports only the module that
-registers the name looked up (the `classic` encoder never imports torch), a listing all of them.
+registers the name looked up (the `classic` encoder never imports torch); `encoder_names()` imports them all.
 """
 
 from __future__ import annotations
