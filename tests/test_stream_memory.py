@@ -18,6 +18,7 @@ from loss_slam_cli.pipeline.layout import RunLayout
 from loss_slam_cli.pipeline.realtime import RealtimeOptions
 from loss_slam_cli.pipeline.slam_run import focal_from_header, slam_params
 from loss_slam_cli.pipeline.stream import AHEAD, stream_front_and_back_end
+from loss_slam_cli.segment.presets import apply_preset
 from loss_slam_cli.sim.generate import generate
 
 KEYFRAMES = 24
@@ -81,7 +82,10 @@ def test_past_keyframes_images_and_features_are_not_kept(world, tmp_path, realti
     images, features = np.array(seen).T
     # the one in the back end, the look-ahead of the worker (one batch beyond AHEAD), the one being read
     assert images.max() <= AHEAD + CFG.extract.batch_size + 2, images
-    assert features.max() <= 2, features  # the frame being segmented; none of the past ones
+    # the frames being segmented (up to [segment] threads: 2 in `fast`) and the worker's newest; none of the past
+    # ones (the real-time replay segments one at a time)
+    in_flight = apply_preset(CFG.segment).threads if realtime is None else 1
+    assert features.max() <= in_flight + 1, features
     del out
     gc.collect()
     assert watched.alive() == 0
