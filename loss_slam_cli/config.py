@@ -77,7 +77,7 @@ class SegmentConfig:
     niter: int = 300
     nredo: int = 10
     seed: int = 0
-    threads: int = 1  # threads running the k-means restarts (each on one FAISS thread) and the GrabCuts (results do not depend on it)
+    threads: int = 1  # threads running the k-means restarts (each on one FAISS thread), the GrabCuts and keyframes at once (results do not depend on it)
     device: str = "cpu"  # cpu | cuda[:N]: where the k-means runs (slam --device sets it with the encoder's)
     saliency_threshold: float = 0.11
     erosion_kernel: int = 7

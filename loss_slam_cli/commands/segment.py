@@ -50,7 +50,7 @@ def register(app: typer.Typer) -> None:
         niter: Optional[int] = typer.Option(None, "--niter", help="k-means iterations. \\[default: 300]", rich_help_panel=_ALGO),
         nredo: Optional[int] = typer.Option(None, "--nredo", help="k-means restarts. \\[default: 10]", rich_help_panel=_ALGO),
         seed: Optional[int] = typer.Option(None, "--seed", help="k-means and GrabCut seed. \\[default: 0]", rich_help_panel=_ALGO),
-        threads: Optional[int] = typer.Option(None, "--threads", help="Threads running the k-means restarts and the GrabCuts of the candidates (the results do not depend on it). \\[default: 1; paper, fast: 2]", rich_help_panel=_ALGO),
+        threads: Optional[int] = typer.Option(None, "--threads", help="Threads running the k-means restarts and the GrabCuts of the candidates, and keyframes segmented at once (the results do not depend on it). \\[default: 1; paper, fast: 2]", rich_help_panel=_ALGO),
         saliency_threshold: Optional[float] = typer.Option(
             None, "--saliency-threshold", help="A cluster is salient when its mean saliency is above. \\[default: 0.11]",
             rich_help_panel=_ALGO,
