@@ -27,9 +27,9 @@ from typing import Sequence
 
 import gtsam
 import numpy as np
-from loss_slam_cli.slam.chi_square import chi2_quantile
 
 from loss_slam_cli.detections import Detection
+from loss_slam_cli.slam.chi_square import chi2_quantile
 from loss_slam_cli.slam.factors import bearing_range_factor
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key, pose_key
 from loss_slam_cli.slam.landmark_map import LandmarkMap

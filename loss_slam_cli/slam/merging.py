@@ -40,8 +40,8 @@ from typing import Iterable
 
 import gtsam
 import numpy as np
-from loss_slam_cli.slam.chi_square import chi2_quantile
 
+from loss_slam_cli.slam.chi_square import chi2_quantile
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key
 from loss_slam_cli.slam.landmark_map import CONFIRMED, LandmarkMap
 

@@ -28,9 +28,9 @@ from functools import cached_property
 from typing import Iterable
 
 import numpy as np
-from loss_slam_cli.slam.chi_square import chi2_quantile
 
 from loss_slam_cli.slam.association import GateParams
+from loss_slam_cli.slam.chi_square import chi2_quantile
 from loss_slam_cli.slam.graph import IncrementalGraph, landmark_key
 from loss_slam_cli.slam.landmark_map import LandmarkMap
 from loss_slam_cli.slam.merging import pair_d2
