@@ -68,21 +68,28 @@ class ExtractConfig:
 
 @dataclass
 class SegmentConfig:
-    preset: str = "paper"  # paper | fast (fast changes only the parameters left at their paper value)
+    """Fields at 0 / -1 (nredo, threads, grabcut_iterations, grabcut_roi_margin) take the preset's value
+    (segment/presets.py); any other value, the paper's included, is the user's and wins over the preset."""
+
+    preset: str = "paper"  # authors | paper | fast
     k_max: int = 14
     elbow_ratio: float = 0.975
     elbow_pick: str = "stop"  # stop: the first k whose SSD ratio exceeds elbow_ratio (authors) | previous: k - 1
     train_every: int = 10
     train_min: int = 0  # 0 = off; N: the training stride lowered until >= N vectors (fast: a small grid)
     niter: int = 300
-    nredo: int = 10
+    nredo: int = 0  # k-means restarts; 0 = the preset's (authors, paper: 10; fast: 4)
     seed: int = 0
-    threads: int = 1  # threads running the k-means restarts (each on one FAISS thread), the GrabCuts and keyframes at once (results do not depend on it)
+    # threads running the k-means restarts (each on one FAISS thread), the GrabCuts and keyframes at once (results
+    # do not depend on it); 0 = the preset's (authors: 1; paper, fast: 2)
+    threads: int = 0
     device: str = "cpu"  # cpu | cuda[:N]: where the k-means runs (slam --device sets it with the encoder's)
     saliency_threshold: float = 0.11
     erosion_kernel: int = 7
-    grabcut_iterations: int = 5
-    grabcut_roi_margin: int = 0  # 0 = GrabCut on the whole image (paper); N = on the mask's bbox grown by N px
+    grabcut_iterations: int = -1  # -1 = the preset's (authors: 5; paper, fast: 3)
+    # 0 = GrabCut on the whole image (the authors'); N = on the mask's bbox grown by N px; -1 = the preset's
+    # (authors: 0; paper, fast: 24)
+    grabcut_roi_margin: int = -1
     min_area: int = 1000  # pixels at load size
     drop_border: bool = True
     save_masks: bool = False  # RUN/masks/frame_XXXXXX.png: uint16 instance ids (0 = none) at image size

@@ -27,7 +27,8 @@ BAD_VALUES = [
     ("segment", "seed", "-1", "seed"),
     ("segment", "k_max", "0", "k_max"),
     ("segment", "saliency_threshold", "1.5", "saliency_threshold"),
-    ("segment", "threads", "0", "threads"),
+    ("segment", "threads", "-1", "threads"),  # 0: the preset's
+    ("segment", "grabcut_iterations", "-2", "grabcut_iterations"),  # -1: the preset's
     ("segment", "elbow_ratio", "0", "elbow_ratio"),
     ("segment", "min_area", "-10", "min_area"),
     ("segment", "drop_border", "0", "drop_border"),

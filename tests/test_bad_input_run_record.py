@@ -55,7 +55,7 @@ BROKEN = {
     "unknown_stage": (_set("stages", ["dataset", "extract", "render"]), "stages[2]"),
     "dataset_path_a_number": (_set("dataset.path", 5), "dataset.path"),
     "empty_dataset_path": (_set("dataset.path", ""), "dataset.path"),
-    "version_2": (_set("version", 2), "version"),
+    "version_3": (_set("version", 3), "version"),
     "alpha_a_string": (_set("config.slam.alpha", "abc"), "config.slam.alpha"),
     "alpha_out_of_range": (_set("config.slam.alpha", 7.0), "config.slam.alpha"),
     "k_max_negative": (_set("config.segment.k_max", -3), "config.segment.k_max"),

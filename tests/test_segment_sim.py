@@ -35,11 +35,15 @@ def views():
 
 
 def test_sim_detections_have_true_masks_and_surface_depth(views):
-    """Every detection is one object (IoU >= 0.8) at its surface depth; most eligible objects are found.
+    """The authors' algorithm: every detection is one object (IoU >= 0.8) at its surface depth; most eligible
+    objects are found.
 
     Not all: on sim views the elbow can stop before every small object has its own cluster, and an object
-    that shares a cluster with a neighbour touching the border goes with it (the paper's algorithm)."""
-    cfg = SegmentConfig()
+    that shares a cluster with a neighbour touching the border goes with it (the paper's algorithm).
+    `paper`'s region GrabCut (<= 8,192 px, 3 iterations, the other salient clusters never background) does not
+    hold this on these oracle clusters: two of the seven masks grow into a neighbour (IoU 0.66, 0.73) and one
+    point lies 4 cm off its surface (docs/segment.md, "Region GrabCut")."""
+    cfg = SegmentConfig(preset="authors")
     a, b, z0 = sim.DEFAULT_PARAMS.depth_noise
     found = eligible = 0
     for rgb, depth, ids, true_z, K, index in views:

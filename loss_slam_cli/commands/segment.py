@@ -29,7 +29,7 @@ def register(app: typer.Typer) -> None:
         run: Optional[Path] = run_option(),
         overwrite: bool = overwrite_option(),
         preset: Optional[str] = typer.Option(
-            None, "--preset", help="paper (region GrabCut) | fast (also 3 k-means restarts) | authors (the authors' whole-image GrabCut)."
+            None, "--preset", help="paper (region GrabCut) | fast (also smaller GrabCut regions, 4 k-means restarts) | authors (the authors' whole-image GrabCut); an option given explicitly wins over it. \\[default: paper]"
         ),
         k_max: Optional[int] = typer.Option(None, "--k-max", help="Largest k tried. \\[default: 14]", rich_help_panel=_ALGO),
         elbow_ratio: Optional[float] = typer.Option(
@@ -48,9 +48,9 @@ def register(app: typer.Typer) -> None:
             rich_help_panel=_ALGO,
         ),
         niter: Optional[int] = typer.Option(None, "--niter", help="k-means iterations. \\[default: 300]", rich_help_panel=_ALGO),
-        nredo: Optional[int] = typer.Option(None, "--nredo", help="k-means restarts. \\[default: 10]", rich_help_panel=_ALGO),
+        nredo: Optional[int] = typer.Option(None, "--nredo", help="k-means restarts. \\[default: the preset's: paper, authors 10; fast 4]", rich_help_panel=_ALGO),
         seed: Optional[int] = typer.Option(None, "--seed", help="k-means and GrabCut seed. \\[default: 0]", rich_help_panel=_ALGO),
-        threads: Optional[int] = typer.Option(None, "--threads", help="Threads running the k-means restarts and the GrabCuts of the candidates, and keyframes segmented at once (the results do not depend on it). \\[default: 1; paper, fast: 2]", rich_help_panel=_ALGO),
+        threads: Optional[int] = typer.Option(None, "--threads", help="Threads running the k-means restarts and the GrabCuts of the candidates, and keyframes segmented at once (the results do not depend on it). \\[default: the preset's: paper, fast 2; authors 1]", rich_help_panel=_ALGO),
         saliency_threshold: Optional[float] = typer.Option(
             None, "--saliency-threshold", help="A cluster is salient when its mean saliency is above. \\[default: 0.11]",
             rich_help_panel=_ALGO,
@@ -59,10 +59,10 @@ def register(app: typer.Typer) -> None:
             None, "--erosion-kernel", help="Square erosion kernel, px at load size. \\[default: 7]", rich_help_panel=_ALGO
         ),
         grabcut_iterations: Optional[int] = typer.Option(
-            None, "--grabcut-iterations", help="GrabCut iterations (0 = no GrabCut). \\[default: 5]", rich_help_panel=_ALGO
+            None, "--grabcut-iterations", help="GrabCut iterations (0 = no GrabCut). \\[default: the preset's: paper, fast 3; authors 5]", rich_help_panel=_ALGO
         ),
         grabcut_roi_margin: Optional[int] = typer.Option(
-            None, "--grabcut-roi-margin", help="0 = GrabCut on the whole image; N = on the mask's box grown by N px.",
+            None, "--grabcut-roi-margin", help="0 = GrabCut on the whole image; N = on the mask's box grown by N px. \\[default: the preset's: paper, fast 24; authors 0]",
             rich_help_panel=_ALGO,
         ),
         min_area: Optional[int] = typer.Option(

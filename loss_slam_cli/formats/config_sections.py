@@ -19,6 +19,7 @@ from loss_slam_cli.formats.validation import describe
 
 GE0, GE1, GT0 = Field(ge=0), Field(ge=1), Field(gt=0)
 UNIT = Field(ge=0, le=1)
+GE_UNSET = Field(ge=-1)  # -1: the preset's value (segment/presets.py)
 
 # section -> field -> bound; fields not named take any value of their type
 BOUNDS: dict[str, dict[str, Any]] = {
@@ -26,8 +27,8 @@ BOUNDS: dict[str, dict[str, Any]] = {
     "extract": {"load_size": GE0, "stride": GE0, "saliency_scale": GE0, "saliency_stride": GE0, "every": GE0,
                 "keyframe_rate": GE0, "batch_size": GE1},
     "segment": {"k_max": GE1, "elbow_ratio": Field(gt=0, le=1), "train_every": GE1, "train_min": GE0, "niter": GE1,
-                "nredo": GE1, "seed": GE0, "threads": GE1, "saliency_threshold": UNIT, "erosion_kernel": GE0,
-                "grabcut_iterations": GE0, "grabcut_roi_margin": GE0, "min_area": GE0, "num_classes": GE0,
+                "nredo": GE0, "seed": GE0, "threads": GE0, "saliency_threshold": UNIT, "erosion_kernel": GE0,
+                "grabcut_iterations": GE_UNSET, "grabcut_roi_margin": GE_UNSET, "min_area": GE0, "num_classes": GE0,
                 "min_score": GE0, "max_time_diff": GE0},
     "slam": {"seed": GE0, "alpha": Field(ge=-1, le=1), "beta": Field(gt=0, lt=1), "search_radius": GT0,
              "pixel_sigma": GT0, "focal_length": GE0, "range_sigma": GT0, "range_sigma_quadratic": GE0,

@@ -1,4 +1,7 @@
-"""RUN/run.json (schema `loss-slam/run` v1): the dataset and the resolved settings of the stages run so far.
+"""RUN/run.json (schema `loss-slam/run` v2): the dataset and the resolved settings of the stages run so far.
+
+v2: the [segment] fields a preset fills are 0 / -1 when unset (segment/presets.py PRESET_FIELDS); a v1 record
+held the paper's value there, which its preset replaced, and is read that way (pipeline/run_inputs.py).
 
 The envelope is checked by `RunRecord`; each recorded config section by the config's own section models
 (formats/config_sections.py), so a record holds nothing a --config file could not. Keys of a section that
@@ -13,7 +16,7 @@ from pydantic import Field
 from loss_slam_cli.formats.validation import Strict
 
 SCHEMA = "loss-slam/run"
-VERSION = 1
+VERSION = 2
 STAGES = ("dataset", "extract", "segment", "slam")
 
 
@@ -24,7 +27,7 @@ class RecordedDataset(Strict):
 
 class RunRecord(Strict):
     schema_: Literal["loss-slam/run"] = Field(alias="schema")
-    version: Literal[1]
+    version: Literal[1, 2]
     loss_slam_version: str
     dataset: RecordedDataset
     stages: list[Literal[STAGES]]  # type: ignore[valid-type]

@@ -74,6 +74,7 @@ def read_run_inputs(layout: RunLayout) -> RunInputs | None:
     from loss_slam_cli.formats.config_sections import SectionError, check_section
     from loss_slam_cli.formats.run_record import RunRecord
     from loss_slam_cli.formats.validation import parse
+    from loss_slam_cli.segment.presets import unset_paper_values
 
     path = layout.inputs
     if not path.is_file():
@@ -94,6 +95,8 @@ def read_run_inputs(layout: RunLayout) -> RunInputs | None:
     cfg = Config()
     for section in RECORDED_SECTIONS:
         values = record.config.get(section, {})
+        if section == "segment" and record.version == 1:
+            values = unset_paper_values(values)
         known = {f.name for f in dataclasses.fields(getattr(cfg, section))}
         try:
             setattr(cfg, section, check_section(section, dataclasses.replace(

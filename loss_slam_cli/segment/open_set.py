@@ -23,7 +23,7 @@ from loss_slam_cli.segment.instances import ComponentCounts, Instance, drop_dupl
 from loss_slam_cli.segment.lift import lift_mask
 from loss_slam_cli.segment.mask_split import SplitCounts, split_mixed
 from loss_slam_cli.segment.resample import grid_to_image, resize_rgb
-from loss_slam_cli.segment.presets import region_rules
+from loss_slam_cli.segment.presets import apply_preset, region_rules
 from loss_slam_cli.segment.saliency_vote import cluster_saliency, salient_clusters
 from loss_slam_cli.segment.size_rules import size_rules
 from loss_slam_cli.segment.surface_rules import fit_surface, is_room_surface, surface_rules
@@ -94,6 +94,7 @@ def segment_frame(
     resolution with the same field of view; features: the frame's descriptor grid and saliency.
     Detections are ordered by cluster id, then by component label (raster order)."""
     check_features(features)
+    cfg = apply_preset(cfg)  # a configuration with fields left to its preset
     gh, gw = features.grid_shape
     clustering = cluster_descriptors(
         features.descriptors.reshape(gh * gw, -1),

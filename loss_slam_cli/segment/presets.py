@@ -1,8 +1,9 @@
 """Named parameter sets for `segment` (`paper`, `fast`) and the checks of a [segment] configuration.
 
-A preset only changes the parameters a user left at their paper value, so an explicit setting (config
-file or flag) always wins, except one that repeats the paper value itself. Why `fast` exists and what it
-costs in accuracy: docs/segment.md and bench/results/segment.json.
+A preset fills the [segment] fields left unset (PRESET_FIELDS: 0 or -1, the defaults), so an explicit
+setting (config file or flag) always wins, a value equal to the paper's included: `--preset fast --nredo 10`
+is `fast` with 10 restarts. Why `fast` exists and what it costs in accuracy: docs/segment.md and
+bench/results/segment.json.
 """
 
 from __future__ import annotations
@@ -16,13 +17,18 @@ from loss_slam_cli.errors import UsageError
 from loss_slam_cli.segment.cluster import ELBOW_PICKS
 from loss_slam_cli.segment.mask_split import MaskSplitRules
 
+# The fields a preset fills, with the value that means "unset: take the preset's".
+PRESET_FIELDS: dict[str, int] = {"nredo": 0, "threads": 0, "grabcut_iterations": -1, "grabcut_roi_margin": -1}
+
+# every preset gives every PRESET_FIELDS value
 PRESETS: dict[str, dict[str, Any]] = {
-    "authors": {},  # exactly the authors' code: one whole-image GrabCut per salient cluster
+    # exactly the authors' code: one whole-image GrabCut per salient cluster
+    "authors": {"grabcut_roi_margin": 0, "grabcut_iterations": 5, "nredo": 10, "threads": 1},
     # threads: k-means restarts and GrabCut candidates on 2 threads, the same results as on one;
     # grabcut_iterations 3: the same recall and precision as 5 on the tuning worlds (docs/segment.md); 2, with
     # 6,144 px and the border candidates at 1,024 px, held on session 7's check worlds but lost detection recall
     # and added duplicates on its unseen report worlds: not taken (docs/segment.md, "GrabCut, session 7")
-    "paper": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "threads": 2},
+    "paper": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "nredo": 10, "threads": 2},
     # fast: 4 restarts (3 before): more recall on the dev worlds, and on 2 threads the wall time of 3 (two
     # rounds); docs/segment.md, "Speed, session 5"
     "fast": {"grabcut_roi_margin": 24, "grabcut_iterations": 3, "nredo": 4, "threads": 2},
@@ -65,14 +71,21 @@ REGION_RULES: dict[str, RegionRules] = {
 
 
 def apply_preset(cfg: SegmentConfig) -> SegmentConfig:
-    """The configuration with its preset's values filled in where the paper value is still set, checked."""
+    """The configuration with its preset's values in the fields left unset, checked (a resolved configuration
+    comes back as it is)."""
     if cfg.preset not in PRESETS:
         raise UsageError(f"unknown segment preset '{cfg.preset}' (known: {', '.join(PRESETS)})")
-    paper = SegmentConfig()
-    updates = {k: v for k, v in PRESETS[cfg.preset].items() if getattr(cfg, k) == getattr(paper, k)}
-    cfg = dataclasses.replace(cfg, **updates)
+    chosen = PRESETS[cfg.preset]
+    cfg = dataclasses.replace(cfg, **{k: chosen[k] for k, unset in PRESET_FIELDS.items() if getattr(cfg, k) == unset})
     check(cfg)
     return cfg
+
+
+def unset_paper_values(values: dict[str, Any]) -> dict[str, Any]:
+    """A [segment] record written before PRESET_FIELDS existed (run.json version 1), read as it was then: its
+    preset replaced a field that held the paper value, so such a field is unset."""
+    before = {"nredo": 10, "threads": 1, "grabcut_iterations": 5, "grabcut_roi_margin": 0}
+    return {k: PRESET_FIELDS[k] if k in before and v == before[k] else v for k, v in values.items()}
 
 
 def region_rules(preset: str) -> RegionRules:
