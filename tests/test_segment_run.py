@@ -86,8 +86,9 @@ class Logging(MemorySequence):
 
 @pytest.mark.parametrize("in_flight", [1, 2])
 def test_frames_in_flight_are_read_in_order_and_handed_over_in_order(tmp_path, frames, in_flight):
-    """Up to [segment] threads frames are segmented at once (here 2, the fast preset's): the dataset is read on the
-    calling thread in order, the detections are handed over in order, and the output is the one-at-a-time run's."""
+    """Up to [segment] threads frames are segmented at once (here 2, the fast preset's), after the first, which is
+    segmented alone (the first result waited for): the dataset is read on the calling thread in order, the
+    detections are handed over in order, and the output is the one-at-a-time run's."""
     log: list[tuple] = []
     hooks = FrameHooks(before=lambda index: None, after=lambda fd: log.append(("after", fd.frame_index)), in_flight=in_flight)
     report = segment_run(run_dir(tmp_path, frames, f"in_flight_{in_flight}"), "memory", None, FAST, progress=False,
@@ -96,7 +97,8 @@ def test_frames_in_flight_are_read_in_order_and_handed_over_in_order(tmp_path, f
     assert [e[1] for e in log if e[0] == "read"] == [0, 1, 2]
     assert {e[2] for e in log if e[0] == "read"} == {threading.current_thread().name}
     order = [e[:2] for e in log]
-    assert order.index(("read", 1)) < order.index(("after", 0)) if in_flight == 2 else order.index(("after", 0)) < order.index(("read", 1))
+    assert order.index(("after", 0)) < order.index(("read", 1))
+    assert order.index(("read", 2)) < order.index(("after", 1)) if in_flight == 2 else order.index(("after", 1)) < order.index(("read", 2))
     one_at_a_time = segment_run(run_dir(tmp_path, frames, "serial"), "memory", None, FAST, progress=False,
                                 sequence=MemorySequence(frames), hooks=FrameHooks(lambda index: None, lambda fd: None))
     assert report.path.read_bytes() == one_at_a_time.path.read_bytes()

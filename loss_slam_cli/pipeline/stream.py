@@ -49,11 +49,14 @@ class _Stopped(Exception):
 
 
 class FrameHandoff:
-    """Keyframes read (and their features written) by the worker, taken by segmentation in order."""
+    """Keyframes read (and their features written) by the worker, taken by segmentation in order. Until the first
+    keyframe is released (segmented and given to the back end) the worker holds no other: the first estimate, what
+    a streamed run shows first, then has the cores to itself."""
 
     def __init__(self, sequence: Any, ahead: int):
         self._sequence = sequence
         self._ahead = ahead
+        self._released_any = False
         self._frames: dict[int, Frame] = {}
         self._ready: set[int] = set()
         self._skipped: set[int] = set()
@@ -62,6 +65,15 @@ class FrameHandoff:
         self._stopped = False
 
     # the worker's side
+    def wait_for_room(self, batch_size: int) -> None:
+        """Before the next batch is read and encoded: until it fits beside the `ahead` keyframes held (beside none
+        before the first is released)."""
+        with self._cv:
+            while len(self._frames) >= (self._ahead if self._released_any else 0) + batch_size and not self._stopped:
+                self._cv.wait()
+            if self._stopped:
+                raise _Stopped
+
     def put(self, index: int, frame: Frame, batch_size: int) -> None:
         with self._cv:
             while len(self._frames) >= self._ahead + batch_size and not self._stopped:
@@ -96,6 +108,7 @@ class FrameHandoff:
     def release(self, index: int) -> None:
         with self._cv:
             self._frames.pop(index, None)
+            self._released_any = True
             self._cv.notify_all()
 
     def stop(self) -> None:
@@ -121,6 +134,7 @@ def _encode_all(plan: Any, encoder: Any, sequence: Any, handoff: FrameHandoff) -
     try:
         for start in range(0, len(plan.frames), plan.batch_size):
             batch = plan.frames[start : start + plan.batch_size]
+            handoff.wait_for_room(len(batch))
             loaded = [sequence[i] for i in batch]  # the whole batch, so every frame is computed in its usual company
             if any(i not in plan.done for i in batch):
                 plan.write_batch(batch, encode_images(encoder, [f.rgb for f in loaded]))

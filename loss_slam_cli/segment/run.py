@@ -219,7 +219,9 @@ def _segment_frames(
     """Each frame from the cache when its key matches and its extra outputs exist, else read (here, in order: a
     dataset reader is not shared between threads) and computed and cached. Up to `in_flight` frames are computed
     at once on threads; every frame is cached, finished and handed to `hooks.after` in order, and is the same
-    whatever `in_flight` (its computation depends on nothing but its inputs). `compute` returns the frame's
+    whatever `in_flight` (its computation depends on nothing but its inputs). Until one frame has been handed over,
+    one is computed at a time: a frame beside the first would take half the cores from the result a streamed run
+    shows first. `compute` returns the frame's
     detections and a summary whose "seconds" is its segmentation time; `finish` (cheap, deterministic) turns a
     cached or computed frame into its final detections."""
     results: dict[int, FrameDetections] = {}
@@ -257,7 +259,8 @@ def _segment_frames(
                     pending.append((index, key, None, cached))
                 else:
                     pending.append((index, key, pool.submit(compute, index, read(index)), None))
-                while len(pending) >= max(1, in_flight) or (pending and pending[0][2] is None):
+                at_once = max(1, in_flight) if results else 1
+                while len(pending) >= at_once or (pending and pending[0][2] is None):
                     hand_over_oldest()
             while pending:
                 hand_over_oldest()
