@@ -89,3 +89,43 @@ def test_past_keyframes_images_and_features_are_not_kept(world, tmp_path, realti
     del out
     gc.collect()
     assert watched.alive() == 0
+
+
+
+def test_the_worker_waits_beside_the_first_keyframe_then_runs_ahead():
+    """Until the first keyframe is released (segmented, given to the back end) the worker reads no other, so the
+    first estimate has the cores; then it holds up to AHEAD beyond the one being segmented."""
+    import threading
+    import time
+
+    from loss_slam_cli.pipeline.stream import FrameHandoff
+
+    handoff = FrameHandoff(list(range(20)), AHEAD)
+    read: list[int] = []
+
+    def worker():
+        try:
+            for i in range(20):
+                handoff.wait_for_room(1)
+                read.append(i)  # where the worker reads and encodes keyframe i
+                handoff.put(i, f"frame {i}", 1)
+        except Exception:  # stop(): the worker's way out
+            pass
+
+    def settled(n: int) -> list[int]:
+        deadline = time.monotonic() + 5
+        while len(read) < n and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.2)  # and nothing more comes
+        return list(read)
+
+    thread = threading.Thread(target=worker, daemon=True)
+    thread.start()
+    assert settled(1) == [0]  # the first keyframe alone
+    handoff.release(0)
+    assert settled(AHEAD + 2) == list(range(AHEAD + 2))  # 1 .. AHEAD + 1 held
+    handoff.release(1)
+    assert settled(AHEAD + 3) == list(range(AHEAD + 3))
+    handoff.stop()
+    thread.join(5)
+    assert not thread.is_alive()
