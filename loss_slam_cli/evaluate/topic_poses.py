@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from loss_slam_cli.datasets.message_source import MessageSource
 from loss_slam_cli.datasets.ros_messages import (
@@ -162,6 +161,8 @@ def _interpolate(edge: _Edge, at: np.ndarray) -> np.ndarray:
     stamps, poses = stamps[order], np.array(edge.poses)[order]
     if edge.static or len(stamps) == 1:
         return np.broadcast_to(poses[-1], (len(at), 4, 4))
+    from scipy.spatial.transform import Rotation, Slerp  # here: ~0.7 s to import, and only TF chains need it
+
     out = np.tile(np.eye(4), (len(at), 1, 1))
     out[:, :3, :3] = Slerp(stamps, Rotation.from_matrix(poses[:, :3, :3]))(at).as_matrix()
     for axis in range(3):

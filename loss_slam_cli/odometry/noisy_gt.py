@@ -13,7 +13,6 @@ realisation at every multiplier (the errors simply grow with it); multiplier 0 i
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from loss_slam_cli.trajectory import Trajectory
 from loss_slam_cli.transforms import invert
@@ -21,6 +20,8 @@ from loss_slam_cli.transforms import invert
 
 def step_noise(n_steps: int, std: float, seed: int) -> np.ndarray:
     """(n_steps, 4, 4) noise motions N_i; columns of the draw: x, y, z, roll, pitch, yaw."""
+    from scipy.spatial.transform import Rotation  # here: ~0.7 s to import
+
     draw = np.random.default_rng(seed).standard_normal((n_steps, 6)) * std
     N = np.tile(np.eye(4), (n_steps, 1, 1))
     if n_steps:

@@ -246,6 +246,20 @@ class FinishedRun:
     realtime: dict[str, Any] | None = None  # what a real-time replay skipped, and its lag
 
 
+def _after_the_first_estimate(start: Callable[[], Any], on_keyframe: Callable[[KeyframeEstimate], None] | None):
+    """on_keyframe, with `start` called once, at the first estimate: work that would slow the first keyframe if it
+    ran beside it (an import holds the GIL), started when the first result is out."""
+    started: list[Any] = []
+
+    def hook(estimate: KeyframeEstimate) -> None:
+        if not started:
+            started.append(start())
+        if on_keyframe is not None:
+            on_keyframe(estimate)
+
+    return hook
+
+
 def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: bool,
                   on_keyframe: Callable[[KeyframeEstimate], None] | None, overwrite: bool,
                   on_ready: Callable[[str], None] | None) -> SlamRun:
@@ -257,10 +271,10 @@ def _run_streamed(dataset_path: Path, layout: RunLayout, cfg: Config, progress: 
     with _checked_dataset(dataset_path, layout, cfg, True, on_ready) as (sequence, dataset_format):
         groundtruth, groundtruth_source = sequence.groundtruth, sequence.groundtruth_source
         focal = focal_from_header(cfg.slam, {}, sequence.K)  # segment's detections header names no intrinsics
-        if cfg.slam.map_png:  # drawn at the end: not then waiting for matplotlib's import
+        if cfg.slam.map_png:  # drawn at the end: matplotlib imported meanwhile, once the first estimate is out
             from loss_slam_cli.views.map_png import import_matplotlib_in_background
 
-            import_matplotlib_in_background()
+            on_keyframe = _after_the_first_estimate(import_matplotlib_in_background, on_keyframe)
 
         def params_for(manifest: dict[str, Any]) -> SlamParams:  # from what segment's detections header will say
             return slam_params(cfg.slam, focal, {"encoder": manifest.get("encoder")})
