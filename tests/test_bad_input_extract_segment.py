@@ -203,7 +203,8 @@ SEGMENT_OPTIONS = [
     (["--k-max", "0"], "--k-max"),
     (["--seed", "-1"], "--seed"),
     (["--saliency-threshold", "2"], "--saliency-threshold"),
-    (["--threads", "0"], "--threads"),
+    (["--threads", "-1"], "--threads"),  # 0: the preset's
+    (["--grabcut-iterations", "-2"], "--grabcut-iterations"),  # -1: the preset's
     (["--elbow-pick", "middle"], "--elbow-pick"),
     (["--min-area", "-1"], "--min-area"),
     (["--niter", "0"], "--niter"),
