@@ -9,6 +9,7 @@ import datetime
 import os
 import platform
 import sys
+from pathlib import Path
 from typing import Any
 
 
@@ -26,7 +27,7 @@ _FLAGS_OF_NOTE = ("avx2", "avx512f", "avx512_bf16", "avx512_vnni", "amx_bf16", "
 def _cpu_model() -> tuple[str | None, list[str]]:
     """The CPU's model name and which of _FLAGS_OF_NOTE it has, from /proc/cpuinfo (Linux; None elsewhere)."""
     try:
-        text = open("/proc/cpuinfo", encoding="utf-8", errors="replace").read()
+        text = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
     except OSError:
         return None, []
     fields = dict(line.split(":", 1) for line in text.splitlines()[:40] if ":" in line)

@@ -50,7 +50,8 @@ def one_run(tree: Path, run: Path) -> dict:
     for line in proc.stderr:
         if first is None and FIRST_KEYFRAME.search(line):
             first = time.monotonic() - t0
-    _, status, usage = os.wait4(proc.pid, 0)
+    proc.stderr.close()
+    _, status, usage = os.wait4(proc.pid, 0)  # the child's own CPU and peak RSS
     wall = time.monotonic() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
     return {
