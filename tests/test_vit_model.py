@@ -156,7 +156,9 @@ def test_forward_is_dino_cls_output_after_norm():
         got = model(torch.from_numpy(np.stack([img, img])).float())
     assert got.shape == (2, TINY["embed_dim"])
     assert np.abs(got[0].double().numpy() - expected).max() < 1e-4
-    assert torch.equal(got[0], got[1])
+    # the same image twice in one batch: the same output up to float32 rounding (on several threads torch may
+    # sum the two rows in different orders; bitwise equal only on one, as after faiss has set OpenMP's to 1)
+    torch.testing.assert_close(got[0], got[1], rtol=0, atol=1e-5)
 
 
 def test_unknown_facet_is_rejected():
