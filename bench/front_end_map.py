@@ -4,10 +4,12 @@
     python bench/front_end_map.py --seeds 4301 --encoders classic  # quicker; 4303:photo = world 4303, photo rooms
     python bench/front_end_map.py --encoders classic tiny_dino --skip-missing   # only the worlds whose front end ran
     python bench/front_end_map.py --work /tmp/fem                  # keep (and reuse) worlds and run folders
+    python bench/front_end_map.py --preset fast                    # the `fast` front end (slam --preset fast)
+    python bench/front_end_map.py --preset fast --config seg.toml  # with [segment] options (loss-slam --config)
 
 For each world (the sample's shape: 84 keyframes at 5 Hz, 3 laps, 20 objects, 320x240, `loss-slam sim`) and
-encoder, `loss-slam slam` runs the front end (extract + segment, default presets) into a run folder; then the
-back end runs in-process on its detections, each detection labelled with the ground-truth object under its
+encoder, `loss-slam slam` runs the front end (extract + segment, `--preset`, default paper) into a run folder;
+then the back end runs in-process on its detections, each detection labelled with the ground-truth object under its
 centroid in the sim's instance mask (None when the centroid is on the room, or the object under it covers
 < 30 % of the detection's area inside its box):
 - detection recall: the (keyframe, object) pairs of the oracle's detections (objects fully in view, >= 100 px)
@@ -93,13 +95,22 @@ def make_world(work: Path, spec: str) -> Path:
     return out
 
 
-def front_end(work: Path, world: Path, encoder: str) -> tuple[Path, float | None]:
-    """RUN/detections.jsonl of this world and encoder (made when missing; resumable), and its wall time."""
-    run = work / "runs" / f"{world.name}-{encoder}"
+def run_folder(work: Path, world: Path, encoder: str, preset: str, config: Path | None) -> Path:
+    """The run folder of this world, encoder, front-end preset and config file (`paper` with none keeps the name it
+    had before presets)."""
+    suffix = ("" if preset == "paper" else f"-{preset}") + ("" if config is None else f"-{config.stem}")
+    return work / "runs" / f"{world.name}-{encoder}{suffix}"
+
+
+def front_end(work: Path, world: Path, encoder: str, preset: str, config: Path | None) -> tuple[Path, float | None]:
+    """RUN/detections.jsonl of this world, encoder, preset and config (made when missing; resumable), and its wall
+    time."""
+    run = run_folder(work, world, encoder, preset, config)
     if (run / "detections.jsonl").is_file():
         return run / "detections.jsonl", None
     t0 = time.perf_counter()
-    cli("slam", world, "--encoder", encoder, "--run", run, "--odometry", "noisy-gt:3:1", "--no-progress", "--no-map-png")
+    cli(*(() if config is None else ("--config", config)), "slam", world, "--encoder", encoder, "--preset", preset,
+        "--run", run, "--odometry", "noisy-gt:3:1", "--no-progress", "--no-map-png")
     return run / "detections.jsonl", time.perf_counter() - t0
 
 
@@ -328,6 +339,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seeds", nargs="+", default=list(BENCH_SEEDS), help="world seeds, N or N:photo")
     ap.add_argument("--encoders", nargs="+", default=list(ENCODERS))
     ap.add_argument("--work", type=Path, default=Path("/tmp/loss-slam-front-end-map"))
+    ap.add_argument("--preset", default="paper", help="the front end's preset (slam --preset): paper | fast")
+    ap.add_argument("--config", type=Path, help="a loss-slam config file for the front end (e.g. [segment] options)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="[slam] overrides, e.g. confirm_observations=3")
     ap.add_argument("--defaults-only", action="store_true",
                     help="only the [slam] defaults (with --set): no BEFORE, no centre points (a quick back-end comparison)")
@@ -346,16 +359,16 @@ def main(argv: list[str] | None = None) -> None:
     for seed in args.seeds:
         world = make_world(args.work, seed)
         for encoder in args.encoders:
-            if args.skip_missing and not (args.work / "runs" / f"{world.name}-{encoder}" / "detections.jsonl").is_file():
+            if args.skip_missing and not (run_folder(args.work, world, encoder, args.preset, args.config) / "detections.jsonl").is_file():
                 skipped.append(f"{seed} {encoder}")
                 continue
-            path, seconds = front_end(args.work, world, encoder)
+            path, seconds = front_end(args.work, world, encoder, args.preset, args.config)
             detections = read_detections(path)
             frames = label_detections(world, detections)
             fx = float(world_K(world)[0, 0])
             points = point_errors(world, frames, fx)
             entry = {
-                "world": seed, "encoder": encoder, "front_end_seconds": seconds,
+                "world": seed, "encoder": encoder, "preset": args.preset, "front_end_seconds": seconds,
                 "detection": detection_quality(world, frames),
                 "points": {k: v for k, v in points.items() if k != "samples"},
                 "slam": back_end(world, detections, frames, overrides),
@@ -370,7 +383,7 @@ def main(argv: list[str] | None = None) -> None:
                 entry["slam_centre_points"] = back_end(world, detections, labelled, overrides)
             results.append(entry)
             s = entry["slam"]
-            print(f"{world.name} {encoder}: det P/R {entry['detection']['precision']:.2f}/{entry['detection']['recall']:.2f} "
+            print(f"{world.name} {encoder} {args.preset}: det P/R {entry['detection']['precision']:.2f}/{entry['detection']['recall']:.2f} "
                   f"point err {points['median_3d_error_m']:.3f} m, assoc P/R {s['association_precision']:.3f}/{s['association_recall']:.3f}, "
                   f"mapped {s['objects_mapped_fraction']:.2f}, dup/obj {s['duplicate_landmarks_per_object']:.2f}, "
                   f"spurious {s['spurious_fraction']:.2f}, APE odo {s['odometry_ape_m']:.3f} EM {s['em_ape_m']:.3f} "
@@ -379,7 +392,8 @@ def main(argv: list[str] | None = None) -> None:
     doc = {
         "bench": "front_end_map", "date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine_info(),
         "settings": {"world": WORLD, "seeds": args.seeds, "odometry": "noisy-gt x3, seeds " + ", ".join(map(str, ODOMETRY_SEEDS)),
-                     "slam_overrides": overrides, "front_end": "loss-slam slam defaults (paper presets)", "min_cover": MIN_COVER},
+                     "slam_overrides": overrides, "front_end": f"loss-slam slam --preset {args.preset}",
+                     "front_end_config": None if args.config is None else args.config.read_text(), "min_cover": MIN_COVER},
         "summary": summary, "skipped": skipped, "results": results,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)

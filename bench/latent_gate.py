@@ -4,9 +4,10 @@
     python bench/latent_gate.py                       # calibration worlds 4101, 4102; classic and tiny_dino
     python bench/latent_gate.py --work /tmp/fem       # reuse bench/front_end_map.py's worlds and run folders
     python bench/latent_gate.py --seeds 4101 4102:photo --encoders classic --write-manifest   # into models/classic.json
+    python bench/latent_gate.py --seeds 4101 --encoders classic --preset fast --write-manifest  # fast's settings' block
 
 Worlds of the sample's shape (bench/front_end_map.py's WORLD), seeds no test, default, training or benchmark
-uses; the front end at its defaults; each detection labelled with its ground-truth object (front_end_map.py).
+uses; the front end at its defaults or `--preset`'s; each detection labelled with its ground-truth object (front_end_map.py).
 - cosine similarity, as the latent gate sees it: a detection's latent against the mean latent of the other
   detections of its own object (re-observation) and of every other object (different objects: split into
   other-looking, i.e. another appearance, and look-alikes, the sim's repeated textures); and against the mean
@@ -203,11 +204,16 @@ def manifest_block(encoder: str, stats: dict[str, Any], noise: dict[str, float],
 
 
 def write_manifest(encoder: str, block: dict[str, Any]) -> Path:
-    """models/ENCODER.json's gate_statistics := block (the file is made for an encoder without weights)."""
+    """block into models/ENCODER.json's gate_statistics, in place of the block measured with the same settings
+    (the others kept; the file is made for an encoder without weights)."""
     path = ROOT / "loss_slam_cli" / "models" / f"{encoder}.json"
-    doc = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {"name": encoder}
-    doc["gate_statistics"] = block
-    write_text_atomic(path, json.dumps(doc, indent=1) + "\n")
+    text = path.read_text(encoding="utf-8") if path.is_file() else ""
+    doc = json.loads(text) if text else {"name": encoder}
+    blocks = doc.get("gate_statistics") or []
+    blocks = [blocks] if isinstance(blocks, dict) else blocks
+    doc["gate_statistics"] = [b for b in blocks if b.get("measured_with") != block["measured_with"]] + [block]
+    indent = 2 if text.startswith('{\n  "') else 1  # the file's own (a shipped model's manifest: train-encoder's)
+    write_text_atomic(path, json.dumps(doc, indent=indent) + "\n")
     return path
 
 
@@ -215,6 +221,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", nargs="+", default=[str(s) for s in CALIBRATION_SEEDS], help="world seeds, N or N:photo")
     ap.add_argument("--encoders", nargs="+", default=["classic", "tiny_dino"])
+    ap.add_argument("--preset", default="paper", help="the front end's preset (slam --preset): paper | fast")
     ap.add_argument("--work", type=Path, default=Path("/tmp/loss-slam-front-end-map"))
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "latent_gate.json")
     ap.add_argument("--write-manifest", action="store_true", help="store the statistics in loss_slam_cli/models/ENCODER.json")
@@ -229,7 +236,7 @@ def main(argv: list[str] | None = None) -> None:
         count_all: dict[str, list[float]] = {}
         for spec in args.seeds:
             world = make_world(args.work, spec)
-            path, _ = front_end(args.work, world, encoder)
+            path, _ = front_end(args.work, world, encoder, args.preset, None)
             detections = read_detections(path)
             dets = _collect(world, label_detections(world, detections), world_name(spec)[0])
             dets_all.extend(dets)
@@ -246,7 +253,7 @@ def main(argv: list[str] | None = None) -> None:
             block = manifest_block(encoder, stats, noise, detections.header["encoder"], args.seeds)
             print("wrote", write_manifest(encoder, block))
     doc = {"bench": "latent_gate", "date": datetime.datetime.now().isoformat(timespec="seconds"), "machine": machine_info(),
-           "settings": {"world": WORLD, "seeds": args.seeds, "front_end": "loss-slam slam defaults (paper presets)"},
+           "settings": {"world": WORLD, "seeds": args.seeds, "front_end": f"loss-slam slam --preset {args.preset}"},
            "encoders": per_encoder}
     write_text_atomic(args.out, json.dumps(doc, indent=1) + "\n")
 

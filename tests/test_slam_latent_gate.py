@@ -23,7 +23,7 @@ def test_measured_statistics_apply_to_the_settings_they_were_measured_with():
     from loss_slam_cli.pipeline.slam_run import resolved_alpha
     from loss_slam_cli.config import SlamConfig
 
-    stats = manifest_statistics("classic")  # models/classic.json, written by bench/latent_gate.py --write-manifest
+    stats = manifest_statistics("classic")[0]  # models/classic.json, written by bench/latent_gate.py --write-manifest
     measured = ClassicEncoder(ClassicParams(**stats["measured_with"])).describe()
     other = ClassicEncoder(ClassicParams(load_size=200, stride=8)).describe()
     assert gate_statistics(measured) is stats and gate_statistics(other) is None
@@ -32,6 +32,35 @@ def test_measured_statistics_apply_to_the_settings_they_were_measured_with():
     assert resolved_alpha(SlamConfig(), {"encoder": other, "source": "segment"})[0] == FALLBACK_ALPHA
     assert resolved_alpha(SlamConfig(), {"source": "oracle"})[0] == FALLBACK_ALPHA
     assert gate_statistics({"name": "tiny_dino", "weights_sha256": "not these weights"}) is None
+
+
+@pytest.mark.parametrize("encoder", ["classic", "tiny_dino"])
+def test_every_preset_of_a_shipped_encoder_has_its_own_measured_statistics(encoder):
+    """`fast` extracts at another load size and stride than `paper`: its latents and points are measured on their
+    own (with `paper`'s or the fallback, the gates are far too tight for it: more duplicate landmarks)."""
+    from loss_slam_cli.config import ExtractConfig
+    from loss_slam_cli.encoder.registry import build_encoder, encoder_presets
+
+    found = {}
+    for preset in encoder_presets(encoder):
+        description = build_encoder(ExtractConfig(encoder=encoder, preset=preset)).describe()
+        stats = gate_statistics(description)
+        assert stats is not None, f"{encoder} at --preset {preset} has no measured gate statistics"
+        assert all(description[k] == v for k, v in stats["measured_with"].items())
+        found[preset] = stats
+    assert found["fast"]["measured_with"] != found["paper"]["measured_with"]
+    assert found["fast"]["point_noise"] != found["paper"]["point_noise"]
+
+
+def test_a_manifest_holds_one_block_or_a_list_of_them():
+    from loss_slam_cli.encoder.gate_statistics import statistics_blocks
+
+    paper = {"measured_with": {"load_size": 350, "stride": 4}, "latent": {"alpha": 0.7}}
+    fast = {"measured_with": {"load_size": 240, "stride": 8}, "latent": {"alpha": 0.6}}
+    assert statistics_blocks({"gate_statistics": paper}) == ({**paper, "weights_sha256": None},)
+    both = statistics_blocks({"gate_statistics": [paper, fast], "weights_sha256": "abc"})
+    assert [b["latent"]["alpha"] for b in both] == [0.7, 0.6] and {b["weights_sha256"] for b in both} == {"abc"}
+    assert statistics_blocks({}) == ()
 
 
 def test_config_alpha_takes_a_number_or_auto(tmp_path):
