@@ -9,8 +9,8 @@
 
 For each world (the sample's shape: 84 keyframes at 5 Hz, 3 laps, 20 objects, 320x240, `loss-slam sim`) and
 encoder, `loss-slam slam` runs the front end (extract + segment, `--preset`, default paper) into a run folder;
-then the back end runs in-process on its detections, each detection labelled with the ground-truth object under its
-centroid in the sim's instance mask (None when the centroid is on the room, or the object under it covers
+then the back end runs in-process on its detections, each detection labelled with the ground-truth object under
+its centroid in the sim's instance mask (None when the centroid is on the room, or the object under it covers
 < 30 % of the detection's area inside its box):
 - detection recall: the (keyframe, object) pairs of the oracle's detections (objects fully in view, >= 100 px)
   that got a detection; precision: the share of detections that carry an object;
@@ -359,7 +359,8 @@ def main(argv: list[str] | None = None) -> None:
     for seed in args.seeds:
         world = make_world(args.work, seed)
         for encoder in args.encoders:
-            if args.skip_missing and not (run_folder(args.work, world, encoder, args.preset, args.config) / "detections.jsonl").is_file():
+            run = run_folder(args.work, world, encoder, args.preset, args.config)
+            if args.skip_missing and not (run / "detections.jsonl").is_file():
                 skipped.append(f"{seed} {encoder}")
                 continue
             path, seconds = front_end(args.work, world, encoder, args.preset, args.config)

@@ -4,10 +4,11 @@
     python bench/latent_gate.py                       # calibration worlds 4101, 4102; classic and tiny_dino
     python bench/latent_gate.py --work /tmp/fem       # reuse bench/front_end_map.py's worlds and run folders
     python bench/latent_gate.py --seeds 4101 4102:photo --encoders classic --write-manifest   # into models/classic.json
-    python bench/latent_gate.py --seeds 4101 --encoders classic --preset fast --write-manifest  # fast's settings' block
+    python bench/latent_gate.py --seeds 4101 4102 --encoders classic --preset fast --write-manifest  # fast's block
 
 Worlds of the sample's shape (bench/front_end_map.py's WORLD), seeds no test, default, training or benchmark
-uses; the front end at its defaults or `--preset`'s; each detection labelled with its ground-truth object (front_end_map.py).
+uses; the front end at its defaults or `--preset`'s; each detection labelled with its ground-truth object
+(front_end_map.py).
 - cosine similarity, as the latent gate sees it: a detection's latent against the mean latent of the other
   detections of its own object (re-observation) and of every other object (different objects: split into
   other-looking, i.e. another appearance, and look-alikes, the sim's repeated textures); and against the mean
