@@ -47,6 +47,8 @@ def test_every_preset_of_a_shipped_encoder_has_its_own_measured_statistics(encod
         stats = gate_statistics(description)
         assert stats is not None, f"{encoder} at --preset {preset} has no measured gate statistics"
         assert all(description[k] == v for k, v in stats["measured_with"].items())
+        size, stride = description["load_size"], description["stride"]
+        assert f"at load_size {size}, stride {stride}" in gate_alpha("auto", stats)[1]  # report.json says which
         found[preset] = stats
     assert found["fast"]["measured_with"] != found["paper"]["measured_with"]
     assert found["fast"]["point_noise"] != found["paper"]["point_noise"]

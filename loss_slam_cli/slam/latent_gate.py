@@ -32,7 +32,10 @@ def gate_alpha(setting: float | str, statistics: dict[str, Any] | None) -> tuple
             raise UsageError(f"--alpha ([slam] alpha) must be a number or \"{AUTO}\", got {setting!r}")
         latent = (statistics or {}).get("latent") or {}
         if "alpha" in latent:
-            return float(latent["alpha"]), f"auto: {statistics.get('encoder', 'the encoder')}'s measured latents ({latent.get('rule', '')})"
+            measured_with = ", ".join(f"{k} {v}" for k, v in statistics.get("measured_with", {}).items())
+            at = f" at {measured_with}" if measured_with else ""
+            return float(latent["alpha"]), (f"auto: {statistics.get('encoder', 'the encoder')}'s measured latents{at} "
+                                            f"({latent.get('rule', '')})")
         return FALLBACK_ALPHA, f"auto: no measured latent statistics for these detections, fallback {FALLBACK_ALPHA}"
     return float(setting), "given"
 
