@@ -33,14 +33,16 @@ def run_dir(tmp_path, frames, name="run"):
 
 
 class Interrupting(MemorySequence):
-    """Raises KeyboardInterrupt when frame `at` is loaded, as Ctrl-C would."""
+    """Raises KeyboardInterrupt when frame `at` is loaded, as Ctrl-C would (once `wait_for` is set, if given)."""
 
-    def __init__(self, frames, at):
+    def __init__(self, frames, at, wait_for: threading.Event | None = None):
         super().__init__(frames)
-        self.at = at
+        self.at, self.wait_for = at, wait_for
 
     def __getitem__(self, index: int) -> Frame:
         if index == self.at:
+            if self.wait_for is not None:
+                assert self.wait_for.wait(60)
             raise KeyboardInterrupt
         return super().__getitem__(index)
 
@@ -53,10 +55,23 @@ class Shifted(MemorySequence):
         return Frame(f.timestamp + 5.0, f.rgb, f.depth, f.K)
 
 
-def test_interrupted_run_resumes_and_matches_a_fresh_run(tmp_path, frames):
+def test_interrupted_run_resumes_and_matches_a_fresh_run(tmp_path, frames, monkeypatch):
+    """Ctrl-C while frame 1 is being segmented (frames in flight): frame 1 still finishes and is cached. The
+    interrupt waits until frame 1's segmentation has started: before it, the frame would be cancelled, not lost."""
+    import loss_slam_cli.segment.open_set as open_set  # segment_run imports segment_frame from it when it runs
+
+    started, second_started, real = [], threading.Event(), open_set.segment_frame
+
+    def observed_segment_frame(*args, **kwargs):
+        started.append(1)
+        if len(started) == 2:
+            second_started.set()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(open_set, "segment_frame", observed_segment_frame)
     run = run_dir(tmp_path, frames)
     with pytest.raises(KeyboardInterrupt):
-        segment_run(run, "memory", None, FAST, progress=False, sequence=Interrupting(frames, at=2))
+        segment_run(run, "memory", None, FAST, progress=False, sequence=Interrupting(frames, 2, second_started))
     assert not (run / "detections.jsonl").exists()  # only written once every frame is done
     assert sorted(p.name for p in (run / "segments" / "open-set").iterdir()) == ["frame_000000.json", "frame_000001.json"]
     resumed = segment_run(run, "memory", None, FAST, progress=False, sequence=MemorySequence(frames))
