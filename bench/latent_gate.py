@@ -48,6 +48,7 @@ from front_end_map import WORLD, front_end, label_detections, make_world, world_
 from loss_slam_cli.atomic import write_text_atomic  # noqa: E402
 from loss_slam_cli.config import SlamConfig  # noqa: E402
 from loss_slam_cli.detections import read_detections  # noqa: E402
+from loss_slam_cli.encoder.gate_statistics import stored_blocks  # noqa: E402
 from loss_slam_cli.trajectory import read_tum  # noqa: E402
 
 CALIBRATION_SEEDS = (4101, 4102)
@@ -210,9 +211,8 @@ def write_manifest(encoder: str, block: dict[str, Any]) -> Path:
     path = ROOT / "loss_slam_cli" / "models" / f"{encoder}.json"
     text = path.read_text(encoding="utf-8") if path.is_file() else ""
     doc = json.loads(text) if text else {"name": encoder}
-    blocks = doc.get("gate_statistics") or []
-    blocks = [blocks] if isinstance(blocks, dict) else blocks
-    doc["gate_statistics"] = [b for b in blocks if b.get("measured_with") != block["measured_with"]] + [block]
+    kept = [b for b in stored_blocks(doc) if b.get("measured_with") != block["measured_with"]]
+    doc["gate_statistics"] = kept + [block]
     indent = 2 if text.startswith('{\n  "') else 1  # the file's own (a shipped model's manifest: train-encoder's)
     write_text_atomic(path, json.dumps(doc, indent=indent) + "\n")
     return path

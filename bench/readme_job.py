@@ -19,6 +19,7 @@ import json
 import os
 import re
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -72,8 +73,8 @@ def _digest(path: Path, run: Path) -> str:
 
 def summary(runs: list[dict]) -> dict:
     def median(key: str) -> float | None:
-        values = sorted(r[key] for r in runs if r[key] is not None)
-        return values[len(values) // 2] if values else None
+        values = [r[key] for r in runs if r[key] is not None]
+        return statistics.median(values) if values else None
 
     return {"runs": runs, "first_estimate_s_median": median("first_estimate_s"), "wall_s_median": median("wall_s"),
             "cpu_s_median": median("cpu_s"), "all_exit_0": all(r["rc"] == 0 for r in runs),

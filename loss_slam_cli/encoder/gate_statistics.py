@@ -33,12 +33,16 @@ def manifest_statistics(name: str) -> tuple[dict[str, Any], ...]:
     return statistics_blocks(json.loads(path.read_text(encoding="utf-8")))
 
 
-def statistics_blocks(manifest: dict[str, Any]) -> tuple[dict[str, Any], ...]:
-    """A manifest's gate_statistics as a tuple of blocks (a list, or one block as written before `fast` had its
-    own), each with the manifest's weights_sha256."""
+def stored_blocks(manifest: dict[str, Any]) -> list[dict[str, Any]]:
+    """A manifest's gate_statistics as the list of blocks it stores (a list, or one block as written before `fast`
+    had its own)."""
     blocks = manifest.get("gate_statistics") or []
-    blocks = [blocks] if isinstance(blocks, dict) else blocks
-    return tuple({**block, "weights_sha256": manifest.get("weights_sha256")} for block in blocks)
+    return [blocks] if isinstance(blocks, dict) else list(blocks)
+
+
+def statistics_blocks(manifest: dict[str, Any]) -> tuple[dict[str, Any], ...]:
+    """A manifest's gate_statistics blocks, each with the manifest's weights_sha256."""
+    return tuple({**block, "weights_sha256": manifest.get("weights_sha256")} for block in stored_blocks(manifest))
 
 
 def gate_statistics(description: dict[str, Any] | None) -> dict[str, Any] | None:

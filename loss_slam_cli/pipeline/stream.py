@@ -65,21 +65,22 @@ class FrameHandoff:
         self._stopped = False
 
     # the worker's side
+    def _wait_for_fewer_than(self, limit: int) -> None:
+        """Under self._cv: until fewer than `limit` keyframes are held (or the stream is stopped: _Stopped)."""
+        while len(self._frames) >= limit and not self._stopped:
+            self._cv.wait()
+        if self._stopped:
+            raise _Stopped
+
     def wait_for_room(self, batch_size: int) -> None:
         """Before the next batch is read and encoded: until it fits beside the `ahead` keyframes held (beside none
         before the first is released)."""
         with self._cv:
-            while len(self._frames) >= (self._ahead if self._released_any else 0) + batch_size and not self._stopped:
-                self._cv.wait()
-            if self._stopped:
-                raise _Stopped
+            self._wait_for_fewer_than((self._ahead if self._released_any else 0) + batch_size)
 
     def put(self, index: int, frame: Frame, batch_size: int) -> None:
         with self._cv:
-            while len(self._frames) >= self._ahead + batch_size and not self._stopped:
-                self._cv.wait()
-            if self._stopped:
-                raise _Stopped
+            self._wait_for_fewer_than(self._ahead + batch_size)
             self._frames[index] = frame
             self._ready.add(index)
             self._cv.notify_all()
